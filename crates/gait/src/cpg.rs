@@ -1,0 +1,376 @@
+//! Central pattern generator for the alternating tripod gait.
+//!
+//! # Phase and sections
+//! The CPG integrates one phase variable, the *reference phase* φ ∈ [0, 1) cycles, at the
+//! step frequency f: φ̇ = f. The reference leg is leg 0 (front-left); leg i has the phase
+//! ψᵢ = φ + ½·groupᵢ (mod 1), group 0 or 1 from the robot description. Each leg's cycle has
+//! the sections of the paper (DESIGN.md §3.1): lift ψ ∈ [0, ¼), lower [¼, ½), support [½, 1).
+//! A cycle of the reference leg starts at the support→lift transition, where its coxa turns
+//! from the backward to the forward sweep. [`TripodCpg::phase`] returns φ and the cycle count
+//! exactly, so the characteristic binner need not recover them from the goal wave.
+//!
+//! # Foot trajectory (body frame)
+//! Each foot moves in the vertical plane through its neutral point, along body x, by an
+//! offset u (m) and a height h (m) above the neutral (support) height:
+//!
+//! * swing (lift + lower, s = ψ/½ ∈ [0, 1)): u = u₀ + (a − u₀)·(1 − cos πs)/2 and
+//!   h = L_H·sin πs — the foot rises during lift, peaks at the lift/lower boundary and comes
+//!   down during lower;
+//! * support (s = (ψ − ½)/½): u = u₀ + (−a − u₀)·s, h = 0 — a constant backward sweep, so the
+//!   body advances at constant speed.
+//!
+//! a = S_L/4 is the half-sweep: a tripod with duty factor ½ advances twice the foot sweep
+//! (2a) per cycle, S_L = 4a (DESIGN.md §4). u₀ is the offset at which the section began.
+//!
+//! # Changing parameters without a jump
+//! [`TripodCpg::set_params`] may be called at any time. The frequency acts at once (φ stays
+//! continuous, only its rate changes). L_H and S_L are latched per leg at the start of each
+//! of its sections, and every section starts from the offset where the previous one ended,
+//! so the foot targets — and hence the joint goals — are continuous whatever the calls.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{GaitError, IkError};
+use crate::kinematics::{LegGeometry, wrap_pi};
+use crate::robot::RobotDescription;
+
+/// Gait parameters, SI: leg height L_H (m), stride length S_L (m), step frequency (Hz).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaitParams {
+    /// Leg height L_H: peak foot lift above the support height, m.
+    pub leg_height_m: f64,
+    /// Stride length S_L: body advance per cycle without slip, m.
+    pub stride_m: f64,
+    /// Step frequency: gait cycles per second, Hz.
+    pub frequency_hz: f64,
+}
+
+/// Bounds of the gait parameters (inclusive), SI.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaitBounds {
+    /// L_H bounds, m.
+    pub leg_height_m: [f64; 2],
+    /// S_L bounds, m.
+    pub stride_m: [f64; 2],
+    /// Frequency bounds, Hz.
+    pub frequency_hz: [f64; 2],
+}
+
+impl GaitBounds {
+    /// DESIGN.md §4 defaults: L_H 20–50 mm, S_L from 20 mm to the largest stride the leg
+    /// workspace allows at the highest leg height, frequency 0.1–2 Hz.
+    pub fn for_robot(robot: &RobotDescription) -> Self {
+        let leg_height_m = [0.020, 0.050];
+        let max = max_stride(robot, leg_height_m[1]).max(0.020);
+        GaitBounds {
+            leg_height_m,
+            stride_m: [0.020, max],
+            frequency_hz: [0.1, 2.0],
+        }
+    }
+
+    /// `Ok` when every parameter is finite and inside its bounds.
+    pub fn check(&self, p: &GaitParams) -> Result<(), GaitError> {
+        let check = |name, v: f64, b: [f64; 2], unit| {
+            if v.is_finite() && v >= b[0] && v <= b[1] {
+                Ok(())
+            } else {
+                Err(GaitError::OutOfBounds {
+                    name,
+                    value: v,
+                    lower: b[0],
+                    upper: b[1],
+                    unit,
+                })
+            }
+        };
+        check("leg_height", p.leg_height_m, self.leg_height_m, "m")?;
+        check("stride", p.stride_m, self.stride_m, "m")?;
+        check("frequency", p.frequency_hz, self.frequency_hz, "Hz")
+    }
+}
+
+/// A section of a leg's gait phase (DESIGN.md §3.1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Section {
+    /// ψ ∈ [0°, 90°): the foot rises and swings forward.
+    Lift,
+    /// ψ ∈ [90°, 180°): the foot comes down, still swinging forward.
+    Lower,
+    /// ψ ∈ [180°, 360°): the foot is on the ground and sweeps backward.
+    Support,
+}
+
+impl Section {
+    /// The section of a leg phase given in cycles ([0, 1)).
+    pub fn of_phase(psi: f64) -> Section {
+        if psi < 0.25 {
+            Section::Lift
+        } else if psi < 0.5 {
+            Section::Lower
+        } else {
+            Section::Support
+        }
+    }
+}
+
+/// The reference phase of the gait: cycle index and phase within it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PhaseState {
+    /// Completed reference cycles since the CPG started.
+    pub cycle: u64,
+    /// Phase in the current cycle, degrees in [0, 360).
+    pub phase_deg: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct LegState {
+    offset_cycles: f64,
+    swing: bool,
+    u_start: f64,
+    a_target: f64,
+    height: f64,
+    u: f64,
+    h: f64,
+}
+
+/// The alternating tripod CPG.
+#[derive(Clone, Debug)]
+pub struct TripodCpg {
+    neutral_in_body: Vec<[f64; 3]>,
+    geometry: LegGeometry,
+    robot: RobotDescription,
+    bounds: GaitBounds,
+    params: GaitParams,
+    phase: f64,
+    cycle: u64,
+    time_s: f64,
+    legs: Vec<LegState>,
+}
+
+impl TripodCpg {
+    /// A CPG standing in the neutral stance at phase 0, ready to walk with `params`.
+    pub fn new(
+        robot: &RobotDescription,
+        params: GaitParams,
+        bounds: GaitBounds,
+    ) -> Result<Self, GaitError> {
+        bounds.check(&params)?;
+        let neutral_in_body = (0..robot.num_legs())
+            .map(|i| robot.neutral_foot_in_body(i))
+            .collect();
+        let legs = robot
+            .legs
+            .iter()
+            .map(|m| {
+                let offset_cycles = 0.5 * f64::from(m.tripod_group);
+                let psi = offset_cycles.rem_euclid(1.0);
+                let swing = psi < 0.5;
+                LegState {
+                    offset_cycles,
+                    swing,
+                    u_start: 0.0,
+                    a_target: 0.25 * params.stride_m,
+                    height: params.leg_height_m,
+                    u: 0.0,
+                    h: 0.0,
+                }
+            })
+            .collect();
+        let mut cpg = TripodCpg {
+            neutral_in_body,
+            geometry: robot.leg_geometry(),
+            robot: robot.clone(),
+            bounds,
+            params,
+            phase: 0.0,
+            cycle: 0,
+            time_s: 0.0,
+            legs,
+        };
+        cpg.update_offsets();
+        Ok(cpg)
+    }
+
+    /// Set new parameters; see the module docs for when each takes effect.
+    pub fn set_params(&mut self, params: GaitParams) -> Result<(), GaitError> {
+        self.bounds.check(&params)?;
+        self.params = params;
+        Ok(())
+    }
+
+    /// The parameters last set.
+    pub fn params(&self) -> GaitParams {
+        self.params
+    }
+
+    /// The bounds the parameters are checked against.
+    pub fn bounds(&self) -> GaitBounds {
+        self.bounds
+    }
+
+    /// Time since start, s (the sum of all `advance` steps).
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The reference (leg 0) phase and cycle, exact.
+    pub fn phase(&self) -> PhaseState {
+        PhaseState {
+            cycle: self.cycle,
+            phase_deg: self.phase * 360.0,
+        }
+    }
+
+    /// Reference phase in cycles, [0, 1).
+    pub fn phase_cycles(&self) -> f64 {
+        self.phase
+    }
+
+    /// Phase of leg `leg` in degrees, [0, 360).
+    pub fn leg_phase_deg(&self, leg: usize) -> f64 {
+        self.leg_psi(leg) * 360.0
+    }
+
+    /// Section leg `leg` is in.
+    pub fn leg_section(&self, leg: usize) -> Section {
+        Section::of_phase(self.leg_psi(leg))
+    }
+
+    /// Phase offset of leg `leg` relative to the reference, in cycles (0 or ½ for a tripod).
+    pub fn leg_offset_cycles(&self, leg: usize) -> f64 {
+        self.legs.get(leg).map_or(0.0, |l| l.offset_cycles)
+    }
+
+    fn leg_psi(&self, leg: usize) -> f64 {
+        (self.phase + self.leg_offset_cycles(leg)).rem_euclid(1.0)
+    }
+
+    /// Advance the gait by `dt_s` seconds (negative or non-finite steps are ignored).
+    pub fn advance(&mut self, dt_s: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        self.time_s += dt_s;
+        // Sub-step so that no leg skips a section boundary (< 0.1 cycle per sub-step).
+        let total = dt_s * self.params.frequency_hz;
+        let n = (total / 0.1).ceil().max(1.0) as usize;
+        let d = total / n as f64;
+        for _ in 0..n {
+            let mut next = self.phase + d;
+            if next >= 1.0 {
+                next -= 1.0;
+                self.cycle += 1;
+            }
+            self.phase = next;
+            self.update_offsets();
+        }
+    }
+
+    fn update_offsets(&mut self) {
+        let p = self.params;
+        for i in 0..self.legs.len() {
+            let psi = self.leg_psi(i);
+            let leg = &mut self.legs[i];
+            let swing = psi < 0.5;
+            if swing != leg.swing {
+                // Section boundary: start from where the previous section ends (its value at
+                // the boundary, so the continuous-time trajectory is continuous), then latch
+                // the parameters for the new section.
+                leg.u_start = if leg.swing {
+                    leg.a_target
+                } else {
+                    -leg.a_target
+                };
+                leg.swing = swing;
+                leg.a_target = 0.25 * p.stride_m;
+                leg.height = p.leg_height_m;
+            }
+            if swing {
+                let s = psi / 0.5;
+                let blend = 0.5 * (1.0 - (core::f64::consts::PI * s).cos());
+                leg.u = leg.u_start + (leg.a_target - leg.u_start) * blend;
+                leg.h = leg.height * (core::f64::consts::PI * s).sin();
+            } else {
+                let s = (psi - 0.5) / 0.5;
+                leg.u = leg.u_start + (-leg.a_target - leg.u_start) * s;
+                leg.h = 0.0;
+            }
+        }
+    }
+
+    /// Target foot positions in the body frame, m, one per leg.
+    pub fn foot_targets_in_body(&self) -> Vec<[f64; 3]> {
+        self.legs
+            .iter()
+            .zip(&self.neutral_in_body)
+            .map(|(l, n)| [n[0] + l.u, n[1], n[2] + l.h])
+            .collect()
+    }
+
+    /// Joint goals (rad) per leg `[coxa, femur, tibia]`, from the foot targets by IK.
+    pub fn joint_goals(&self) -> Result<Vec<[f64; 3]>, GaitError> {
+        self.foot_targets_in_body()
+            .into_iter()
+            .enumerate()
+            .map(|(leg, p)| {
+                self.geometry
+                    .inverse(self.robot.body_to_leg(leg, p))
+                    .map_err(|source| GaitError::Ik { leg, source })
+            })
+            .collect()
+    }
+}
+
+/// Largest stride length S_L (m) the leg workspace allows at leg height `leg_height_m`.
+///
+/// For every leg the foot must reach the whole fore–aft support line through its neutral
+/// point and the swing arc above it (height up to `leg_height_m`), within the joint limits,
+/// with the coxa no more than `stance.max_coxa_excursion` from its neutral angle (so that
+/// neighbouring legs, which sweep in antiphase, never cross). The half-sweep is found by
+/// bisection; S_L = 4 × half-sweep (duty factor ½).
+pub fn max_stride(robot: &RobotDescription, leg_height_m: f64) -> f64 {
+    let geometry = robot.leg_geometry();
+    let ok = |a: f64| -> bool {
+        for leg in 0..robot.num_legs() {
+            let n = robot.neutral_foot_in_body(leg);
+            let q_neutral = match geometry.inverse(robot.body_to_leg(leg, n)) {
+                Ok(q) => q,
+                Err(_) => return false,
+            };
+            const N: usize = 24;
+            for k in 0..=N {
+                let s = k as f64 / N as f64;
+                let u = -a + 2.0 * a * s;
+                let h = leg_height_m * (core::f64::consts::PI * s).sin();
+                for p in [[n[0] + u, n[1], n[2]], [n[0] + u, n[1], n[2] + h]] {
+                    let q: Result<[f64; 3], IkError> = geometry.inverse(robot.body_to_leg(leg, p));
+                    match q {
+                        Ok(q) => {
+                            if wrap_pi(q[0] - q_neutral[0]).abs() > robot.stance.max_coxa_excursion
+                            {
+                                return false;
+                            }
+                        }
+                        Err(_) => return false,
+                    }
+                }
+            }
+        }
+        true
+    };
+    let (mut lo, mut hi) = (0.0_f64, 0.5_f64);
+    if !ok(lo) {
+        return 0.0;
+    }
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if ok(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    4.0 * lo
+}

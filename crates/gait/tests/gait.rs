@@ -1,0 +1,207 @@
+//! Issue 3: robot description, leg IK/FK, tripod CPG.
+
+use proptest::prelude::*;
+use terrastride_gait::cpg::{GaitBounds, GaitParams, Section, TripodCpg, max_stride};
+use terrastride_gait::error::{IkError, RobotError};
+use terrastride_gait::robot::{PHANTOMX_TOML, RobotDescription};
+
+fn params(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
+    GaitParams {
+        leg_height_m: lh_mm * 1e-3,
+        stride_m: sl_mm * 1e-3,
+        frequency_hz: f,
+    }
+}
+
+#[test]
+fn issue3_phantomx_description_matches_design() {
+    let r = RobotDescription::phantomx();
+    assert_eq!(r.num_legs(), 6);
+    assert_eq!(r.legs[0].name, "LF");
+    assert!((r.leg_template.coxa_length - 0.052).abs() < 1e-12);
+    assert!((r.leg_template.femur_length - 0.066).abs() < 1e-12);
+    assert!((r.leg_template.tibia_length - 0.133).abs() < 1e-12);
+    assert!((r.total_mass() - 2.01).abs() < 0.02, "{}", r.total_mass());
+    assert_eq!(r.servo.model, "AX-12A");
+    // Tripods: LF, LR, RM together; LM, RF, RR together.
+    let groups: Vec<u8> = r.legs.iter().map(|l| l.tripod_group).collect();
+    assert_eq!(groups, vec![0, 1, 0, 1, 0, 1]);
+}
+
+#[test]
+fn issue3_robot_toml_errors_name_the_field() {
+    let bad = PHANTOMX_TOML.replace("femur_length = 0.066", "femur_length = -0.066");
+    match RobotDescription::from_toml_str(&bad, "x.toml") {
+        Err(RobotError::Invalid { field, origin, .. }) => {
+            assert_eq!(field, "leg_template.femur_length");
+            assert_eq!(origin, "x.toml");
+        }
+        other => panic!("{other:?}"),
+    }
+    let missing = PHANTOMX_TOML.replace("femur_length = 0.066", "");
+    let e = RobotDescription::from_toml_str(&missing, "y.toml").unwrap_err();
+    assert!(
+        e.to_string().contains("y.toml") && e.to_string().contains("femur_length"),
+        "{e}"
+    );
+}
+
+proptest! {
+    #[test]
+    fn issue3_fk_of_ik_is_identity(q0 in -1.4f64..1.4, q1 in -1.2f64..1.2, q2 in -1.4f64..1.4) {
+        let g = RobotDescription::phantomx().leg_geometry();
+        // A reachable point: the FK of random angles (knee-up branch: q2 - π/2 in (-π, 0)).
+        let p = g.forward([q0, q1, q2]);
+        let r = g.coxa_length + g.femur_length * q1.cos() + g.tibia_length * (q1 + q2).sin();
+        prop_assume!(r > 1e-3);
+        let q = g.inverse(p).unwrap();
+        let p2 = g.forward(q);
+        for k in 0..3 {
+            prop_assert!((p[k] - p2[k]).abs() < 1e-9, "{:?} {:?}", p, p2);
+        }
+        // Same branch as the one we sampled, so the angles agree too.
+        prop_assert!((q[1] - q1).abs() < 1e-7 && (q[2] - q2).abs() < 1e-7, "{:?}", q);
+    }
+
+    #[test]
+    fn issue3_ik_rejects_unreachable(r in 0.0f64..1.0, phi in -3.1f64..3.1, z in -0.5f64..0.5) {
+        let g = RobotDescription::phantomx().leg_geometry();
+        let p = [r * phi.cos(), r * phi.sin(), z];
+        let rp = r - g.coxa_length;
+        let d = rp.hypot(z);
+        match g.inverse_unchecked(p) {
+            Ok(_) => prop_assert!(d <= g.femur_length + g.tibia_length + 1e-12
+                && d >= (g.tibia_length - g.femur_length) - 1e-12),
+            Err(IkError::OutOfReach { .. }) | Err(IkError::Singular { .. }) => prop_assert!(
+                d > g.femur_length + g.tibia_length - 1e-12
+                    || d < g.tibia_length - g.femur_length + 1e-12
+                    || r < 1e-6
+            ),
+            Err(e) => prop_assert!(false, "{e}"),
+        }
+    }
+}
+
+#[test]
+fn issue3_ik_errors_on_far_point_and_joint_limit() {
+    let g = RobotDescription::phantomx().leg_geometry();
+    assert!(matches!(
+        g.inverse([0.5, 0.0, 0.0]),
+        Err(IkError::OutOfReach { .. })
+    ));
+    assert!(matches!(
+        g.inverse([f64::NAN, 0.0, 0.0]),
+        Err(IkError::NotFinite)
+    ));
+    // Behind the robot: coxa angle ~ π, beyond its ±1.5 rad limits.
+    assert!(matches!(
+        g.inverse([-0.12, 0.001, -0.1]),
+        Err(IkError::JointLimit { joint: "coxa", .. })
+    ));
+}
+
+#[test]
+fn issue3_max_stride_from_workspace() {
+    let r = RobotDescription::phantomx();
+    let s = max_stride(&r, 0.05);
+    // The coxa excursion of ±22.5° at ~0.12 m reach bounds the half-sweep near 50 mm.
+    assert!(s > 0.12 && s < 0.30, "max stride {s}");
+    let b = GaitBounds::for_robot(&r);
+    assert_eq!(b.leg_height_m, [0.020, 0.050]);
+    assert_eq!(b.stride_m[0], 0.020);
+    assert!((b.stride_m[1] - s).abs() < 1e-12);
+    // Every stride inside the bound walks (IK succeeds along the whole cycle).
+    let mut cpg = TripodCpg::new(&r, params(50.0, s * 1e3 - 0.01, 1.0), b).unwrap();
+    for _ in 0..300 {
+        cpg.advance(0.01);
+        cpg.joint_goals().unwrap();
+    }
+    // Out of bounds is an error, not a clamp.
+    assert!(cpg.set_params(params(50.0, s * 1e3 + 1.0, 1.0)).is_err());
+    assert!(cpg.set_params(params(10.0, 100.0, 1.0)).is_err());
+}
+
+#[test]
+fn issue3_cpg_sections_and_phase() {
+    let r = RobotDescription::phantomx();
+    let b = GaitBounds::for_robot(&r);
+    let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
+    // Walk one cycle to reach the steady pattern.
+    for _ in 0..100 {
+        cpg.advance(0.01);
+    }
+    assert_eq!(cpg.phase().cycle, 1);
+    let neutral = r.neutral_foot_in_body(0);
+    let mut heights = Vec::new();
+    for k in 0..100 {
+        let ph = cpg.phase();
+        let deg = ph.phase_deg;
+        assert!((deg - 3.6 * k as f64).abs() < 1e-6, "{deg} {k}");
+        let sec = cpg.leg_section(0);
+        let expect = if deg < 90.0 - 1e-9 {
+            Section::Lift
+        } else if deg < 180.0 - 1e-9 {
+            Section::Lower
+        } else {
+            Section::Support
+        };
+        if (deg - 90.0).abs() > 1e-6 && (deg - 180.0).abs() > 1e-6 {
+            assert_eq!(sec, expect, "{deg}");
+        }
+        let p = cpg.foot_targets_in_body()[0];
+        heights.push((deg, p[2] - neutral[2], p[0] - neutral[0]));
+        // Antiphase leg (LM) is in the opposite half.
+        assert!((cpg.leg_phase_deg(1) - (deg + 180.0).rem_euclid(360.0)).abs() < 1e-6);
+        cpg.advance(0.01);
+    }
+    for (deg, h, u) in &heights {
+        if *deg < 90.0 {
+            // Lift: rising.
+            assert!(*h >= -1e-12);
+        }
+        if *deg >= 180.0 {
+            assert!(h.abs() < 1e-12, "support must be on the ground: {deg} {h}");
+        }
+        if (*deg - 90.0).abs() < 1e-6 {
+            assert!((h - 0.030).abs() < 1e-9, "peak at 90°: {h}");
+        }
+        if deg.abs() < 1e-9 {
+            assert!((u + 0.030).abs() < 1e-9, "cycle starts at the rear: {u}");
+        }
+        if (*deg - 180.0).abs() < 1e-6 {
+            assert!((u - 0.030).abs() < 1e-9, "touchdown at the front: {u}");
+        }
+    }
+}
+
+#[test]
+fn issue3_cpg_params_change_every_cycle_without_goal_jump() {
+    let r = RobotDescription::phantomx();
+    let b = GaitBounds::for_robot(&r);
+    let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
+    let dt = 0.001;
+    let mut prev = cpg.joint_goals().unwrap();
+    let mut max_step: f64 = 0.0;
+    // Change all three parameters at odd times, many times per cycle, across the range.
+    let mut k = 0u64;
+    for i in 0..20_000u64 {
+        if i % 137 == 0 {
+            k += 1;
+            let lh = 20.0 + (k * 7 % 31) as f64;
+            let sl = 20.0 + (k * 53 % 150) as f64;
+            let f = 0.5 + (k * 3 % 10) as f64 * 0.1;
+            cpg.set_params(params(lh, sl, f)).unwrap();
+        }
+        cpg.advance(dt);
+        let g = cpg.joint_goals().unwrap();
+        for (a, b) in g.iter().zip(&prev) {
+            for j in 0..3 {
+                max_step = max_step.max((a[j] - b[j]).abs());
+            }
+        }
+        prev = g;
+    }
+    // At most f·dt = 1.4e-3 cycle per step: a continuous trajectory moves the joints by
+    // a few milliradians, a jump would be tenths of a radian.
+    assert!(max_step < 0.02, "largest goal step {max_step} rad in 1 ms");
+}
