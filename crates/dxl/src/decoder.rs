@@ -117,6 +117,11 @@ impl Decoder {
         d
     }
 
+    /// Changes the LENGTH limit (clamped to 2–255); takes effect from the next header examined.
+    pub fn set_max_length(&mut self, max_length: u8) {
+        self.max_length = max_length.max(2);
+    }
+
     /// The LENGTH limit in force.
     pub fn max_length(&self) -> u8 {
         self.max_length

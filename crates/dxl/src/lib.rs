@@ -12,13 +12,13 @@
 //! - **AX-12A control table** ([`ax12`]): every register's address, size, access, area and
 //!   factory value, and typed conversions of positions, speeds, loads, torque limits,
 //!   compliance, voltage, temperature, return delay and baud rate to and from SI units.
-//! - **Serial bus** (`bus`, feature `std`): a `bus::Bus` over any `bus::Transport`
+//! - **Serial bus** (`bus`, feature `std`): a [`bus::Bus`] over any [`bus::Transport`]
 //!   (a `serialport` port with default features off, so no libudev; or an in-memory duplex for
 //!   tests), aware of the baud rate and the servos' return delay, with per-read timeouts,
 //!   retries and statistics (reads, timeouts, checksum failures, per-servo rate achieved).
 //! - **Emulator** (`emulator`, feature `std`, Unix): 18 AX-12A servos answering on a
 //!   pseudo-terminal with the timing of the real bus, backed by a pluggable
-//!   `emulator::ServoBackend`, with injectable faults (silent servo, corrupted checksum, late
+//!   [`emulator::ServoBackend`], with injectable faults (silent servo, corrupted checksum, late
 //!   reply, overload flag).
 //!
 //! # Why our own
@@ -77,6 +77,11 @@
 pub mod ax12;
 pub mod decoder;
 pub mod protocol;
+
+#[cfg(feature = "std")]
+pub mod bus;
+#[cfg(all(feature = "std", unix))]
+pub mod emulator;
 
 pub use decoder::{DecodeError, Decoder, DecoderStats};
 pub use protocol::{
