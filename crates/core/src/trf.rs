@@ -1,7 +1,142 @@
-//! Bounded nonlinear least squares by the trust-region-reflective method.
+//! Bounded nonlinear least squares by the trust-region-reflective (TRF) method.
 //!
-//! (Being written: see the API below, which callers may rely on.)
+//! [`least_squares_trf`] solves
+//!
+//! ```text
+//! minimise  F(x) = ½ ‖r(x)‖² = ½ Σ_i r_i(x)²     subject to  lb ≤ x ≤ ub
+//! ```
+//!
+//! for `x ∈ ℝⁿ`, `r: ℝⁿ → ℝᵐ` with a user-supplied Jacobian `J = ∂r/∂x`. It is a line-by-line
+//! port of SciPy's `scipy.optimize.least_squares(method="trf")` for the bounded case
+//! (`trf_bounds` in `scipy/optimize/_lsq/trf.py` and its helpers in `_lsq/common.py`, SciPy
+//! 1.17), with `tr_solver="exact"`, `x_scale=1` and `loss="linear"`; with the same data it takes
+//! the same steps up to rounding, so its evaluation counts match SciPy's. The method is that of
+//! Branch, Coleman & Li, "A Subspace, Interior, and Conjugate Gradient Method for Large-Scale
+//! Bound-Constrained Minimization Problems", SIAM J. Sci. Comput. 21(1), 1–23 (1999), with the
+//! trust-region subproblem solved as in Moré, "The Levenberg–Marquardt algorithm:
+//! implementation and theory", Lecture Notes in Mathematics 630 (1977).
+//!
+//! It is written by hand because no well-kept `no_std` crate offers bounded TRF: this crate
+//! must build with `alloc` only, and the maintained Rust least-squares crates either solve the
+//! unconstrained problem only (Levenberg–Marquardt) or need `std`.
+//!
+//! # The algorithm
+//!
+//! **Scaling.** With the gradient `g = Jᵀ r`, the Coleman–Li scaling vector is
+//!
+//! ```text
+//!        ⎧ ub_i − x_i   if g_i < 0 and ub_i < ∞        (dv_i = −1)
+//! v_i =  ⎨ x_i − lb_i   if g_i > 0 and lb_i > −∞       (dv_i = +1)
+//!        ⎩ 1            otherwise                      (dv_i =  0)
+//! ```
+//!
+//! — the distance to the bound the anti-gradient points at. First-order optimality is
+//! `v ⊙ g = 0`, and the solver stops (`gtol`) when `‖v ⊙ g‖_∞ < gtol`. Let `D = diag(v^½)` and
+//! change variables `x = D x̂`. In the "hat" space the Jacobian is `Ĵ = J D`, the gradient
+//! `ĝ = D g`, and the Newton step for `v ⊙ g = 0` solves `(ĴᵀĴ + C) p̂ = −ĝ` with the diagonal
+//! `C = diag(g ⊙ dv) ≥ 0`.
+//!
+//! **Subproblem.** Each iteration minimises the model
+//! `m(p̂) = ½ p̂ᵀ(ĴᵀĴ + C)p̂ + ĝᵀp̂` over `‖p̂‖ ≤ Δ`, which is a linear least-squares problem in
+//! the augmented matrix `A = [Ĵ; C^½]` ((m+n) × n) with right-hand side `[r; 0]`. We take
+//! `A = U Σ Vᵀ` once per Jacobian (Householder QR, then one-sided Jacobi SVD of the n × n
+//! triangle, in preallocated buffers) and with `ŝf = Σ Uᵀ[r; 0]`:
+//!
+//! * if `A` has full rank (`m ≥ n` and `σ_min > ε · m · σ_max`) and the Gauss–Newton step
+//!   `p̂ = −V Σ⁻¹ Uᵀ[r; 0]` lies in the region, it is taken;
+//! * otherwise `p̂(α) = −V (ŝf ⊘ (σ² + α))` and `α ≥ 0` is found by Moré's safeguarded
+//!   Newton iteration on the secular equation `φ(α) = ‖p̂(α)‖ − Δ = 0`, with
+//!   `φ'(α) = −Σ ŝf_k² / (σ_k² + α)³ / ‖p̂(α)‖`, bracket `[α_l, α_u]`, `α_u = ‖ŝf‖/Δ`,
+//!   `α_l = −φ(0)/φ'(0)` (full rank) or `0`, restart point `max(10⁻³ α_u, (α_l α_u)^½)`,
+//!   update `α ← α − (φ + Δ)/Δ · φ/φ'`, stopping at `|φ| < 0.01 Δ` or after 10 iterations;
+//!   `p̂` is then rescaled to `‖p̂‖ = Δ`. The `α` found warm-starts the next solve, multiplied by
+//!   `Δ_old/Δ_new` whenever the radius changes.
+//!
+//! **Step selection (reflection).** With `p = D p̂` and `θ = max(0.995, 1 − ‖v ⊙ g‖_∞)`:
+//! if `x + p` is feasible it is the step. Otherwise three candidates compete on the model value
+//! `m(·)`:
+//!
+//! 1. the trust-region step cut back to `θ ×` its distance `t_b` to the first bound hit;
+//! 2. the *reflected* step: from `x + t_b p` continue along `p̂` with the hit components'
+//!    signs flipped, the stride minimising the 1-D quadratic on
+//!    `[(1 − θ) t_b / t_r, t_r']` where `t_r` is the smaller of the distances to the next bound
+//!    and to the trust-region boundary, and `t_r' = θ t_r` if the bound comes first,
+//!    else `t_r`;
+//! 3. the scaled *gradient* (Cauchy) step along `−ĝ`, the stride minimising the 1-D quadratic
+//!    on `[0, θ t_g]` if its distance `t_g` to the bounds is below `Δ/‖ĝ‖`, else on
+//!    `[0, Δ/‖ĝ‖]`.
+//!
+//! The new point is nudged strictly inside the box (one ulp off any bound it touches).
+//!
+//! **Radius.** With `ρ = (F(x) − F(x + s)) / (−m(ŝ))` (`ρ = 1` if both are zero):
+//! `Δ ← ¼ ‖ŝ‖` if `ρ < ¼`, `Δ ← 2Δ` if `ρ > ¾` and `‖ŝ‖ > 0.95 Δ`, else unchanged. A step is
+//! accepted only if it lowers `F`; a step where `r` is not finite is rejected with
+//! `Δ ← ¼ ‖ŝ‖`. The initial radius is `Δ₀ = ‖x₀ ⊘ v(x₀)^½‖` (or 1 if that is zero), after `x₀`
+//! has been clipped into the box and moved `10⁻¹⁰ · max(1, |bound|)` inside it.
+//!
+//! **Stopping.** After each trial step (`dF = F(x) − F(x + s)`):
+//! `ftol` if `dF < ftol · F(x)` and `ρ > ¼`; `xtol` if `‖s‖ < xtol · (xtol + ‖x‖)`; both give
+//! [`TrfStatus::FtolXtol`]; `gtol` as above at every new point (it takes precedence); and
+//! [`TrfStatus::MaxEvaluations`] when `max_nfev` residual evaluations (default `100 n`, the
+//! first one included) are used up. The active set reported is SciPy's: a component is active
+//! if within `xtol · max(1, |bound|)` of a finite bound (and nearer it than the other bound).
+//!
+//! With all bounds infinite the iteration reduces exactly to SciPy's unbounded `trf`
+//! (`v = 1`, `C = 0`, no reflection).
+//!
+//! # Robustness
+//!
+//! Bad problem statements are [`TrfError`]s. Numerical trouble never panics: non-finite
+//! residuals at a trial point shrink the radius, and a non-finite Jacobian, a failed SVD or a
+//! non-finite step ends the solve at the best point so far with
+//! [`TrfStatus::NumericalFailure`]. One call allocates its work buffers once; the iteration
+//! itself does not allocate.
+//!
+//! # Example
+//!
+//! Fit `y = a · e^(−b t)` with `a ∈ [0, 1.5]` (the unconstrained optimum has `a ≈ 2`, so the
+//! bound is active at the solution):
+//!
+//! ```
+//! use nalgebra::DMatrix;
+//! use terrastride_core::trf::{least_squares_trf, Residuals, TrfOptions};
+//!
+//! struct Decay { t: Vec<f64>, y: Vec<f64> }
+//!
+//! impl Residuals for Decay {
+//!     fn len(&self) -> usize { self.t.len() }
+//!     fn residuals(&mut self, x: &[f64], r: &mut [f64]) {
+//!         for ((ri, &t), &y) in r.iter_mut().zip(&self.t).zip(&self.y) {
+//!             *ri = x[0] * (-x[1] * t).exp() - y;
+//!         }
+//!     }
+//!     fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>) {
+//!         for (i, &t) in self.t.iter().enumerate() {
+//!             let e = (-x[1] * t).exp();
+//!             jac[(i, 0)] = e;
+//!             jac[(i, 1)] = -x[0] * t * e;
+//!         }
+//!     }
+//! }
+//!
+//! let t: Vec<f64> = (0..10).map(|i| 0.3 * i as f64).collect();
+//! let y: Vec<f64> = t.iter().map(|&t| 2.0 * (-0.7 * t).exp()).collect();
+//! let mut problem = Decay { t, y };
+//! let fit = least_squares_trf(
+//!     &mut problem,
+//!     &[1.0, 1.0],
+//!     &[0.0, 0.0],
+//!     &[1.5, 10.0],
+//!     &TrfOptions::default(),
+//! )
+//! .unwrap();
+//! assert!((fit.x[0] - 1.5).abs() < 1e-6);
+//! assert_eq!(fit.active_mask, vec![1, 0]);
+//! assert!(fit.x[1] > 0.0 && fit.x[1] < 0.7);
+//! ```
 
+use crate::math::Float;
+use alloc::vec;
 use alloc::vec::Vec;
 use nalgebra::DMatrix;
 
@@ -9,9 +144,16 @@ use nalgebra::DMatrix;
 pub trait Residuals {
     /// Number of residuals.
     fn len(&self) -> usize;
+    /// Whether there are no residuals.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
     /// Evaluate the residuals at `x` into `r` (length [`Residuals::len`]).
     fn residuals(&mut self, x: &[f64], r: &mut [f64]);
     /// Evaluate the Jacobian `∂r_i/∂x_j` at `x` into `jac` (`len × x.len()`).
+    ///
+    /// It is called only at points where [`Residuals::residuals`] was evaluated last, so an
+    /// implementation may reuse quantities cached there. `jac` is zeroed before each call.
     fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>);
 }
 
@@ -30,7 +172,12 @@ pub struct TrfOptions {
 
 impl Default for TrfOptions {
     fn default() -> Self {
-        Self { ftol: 1e-8, xtol: 1e-8, gtol: 1e-8, max_nfev: None }
+        Self {
+            ftol: 1e-8,
+            xtol: 1e-8,
+            gtol: 1e-8,
+            max_nfev: None,
+        }
     }
 }
 
@@ -47,6 +194,28 @@ pub enum TrfStatus {
     Xtol,
     /// `4`: both `ftol` and `xtol`.
     FtolXtol,
+    /// Not in SciPy: the Jacobian was not finite, the SVD failed or the step was not finite;
+    /// the result is the best point found before that.
+    NumericalFailure,
+}
+
+impl TrfStatus {
+    /// SciPy's numeric status (`NumericalFailure` maps to `-3`, which SciPy does not use).
+    pub const fn code(self) -> i32 {
+        match self {
+            Self::MaxEvaluations => 0,
+            Self::Gtol => 1,
+            Self::Ftol => 2,
+            Self::Xtol => 3,
+            Self::FtolXtol => 4,
+            Self::NumericalFailure => -3,
+        }
+    }
+
+    /// Whether a convergence test was met (SciPy's `success`).
+    pub const fn converged(self) -> bool {
+        matches!(self, Self::Gtol | Self::Ftol | Self::Xtol | Self::FtolXtol)
+    }
 }
 
 /// The solution.
@@ -58,6 +227,10 @@ pub struct TrfResult {
     pub cost: f64,
     /// Residuals at `x`.
     pub fun: Vec<f64>,
+    /// Gradient `Jᵀ r` at `x`.
+    pub grad: Vec<f64>,
+    /// First-order optimality `‖v ⊙ g‖_∞` at `x` (SciPy's `optimality`).
+    pub optimality: f64,
     /// Residual evaluations.
     pub nfev: usize,
     /// Jacobian evaluations.
@@ -91,12 +264,889 @@ pub enum TrfError {
         /// Upper bound.
         ub: f64,
     },
+    /// A component of the starting point is NaN or infinite.
+    #[error("starting point component {index} is not finite")]
+    NonFiniteX0 {
+        /// Parameter index.
+        index: usize,
+    },
     /// The residuals at the starting point are not finite.
     #[error("residuals are not finite at the starting point")]
     NonFiniteStart,
+    /// A tolerance is NaN or negative, all three are below machine epsilon, or
+    /// `max_nfev == Some(0)` (SciPy rejects the same).
+    #[error("invalid options: {0}")]
+    InvalidOptions(&'static str),
+    /// [`Residuals::jacobian`] left a matrix of the wrong shape.
+    #[error("jacobian has shape {rows}×{cols}, expected {expected_rows}×{expected_cols}")]
+    JacobianShape {
+        /// Rows returned.
+        rows: usize,
+        /// Columns returned.
+        cols: usize,
+        /// Rows expected (`m`).
+        expected_rows: usize,
+        /// Columns expected (`n`).
+        expected_cols: usize,
+    },
+}
+
+const EPS: f64 = f64::EPSILON;
+
+#[inline]
+fn sqrt(x: f64) -> f64 {
+    Float::sqrt(x)
+}
+
+#[inline]
+fn abs(x: f64) -> f64 {
+    Float::abs(x)
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[inline]
+fn norm(a: &[f64]) -> f64 {
+    sqrt(dot(a, a))
+}
+
+#[inline]
+fn all_finite(a: &[f64]) -> bool {
+    a.iter().all(|x| x.is_finite())
+}
+
+/// The next representable number after `x` in the direction of `toward` (C's `nextafter`).
+fn next_after(x: f64, toward: f64) -> f64 {
+    if x.is_nan() || toward.is_nan() {
+        return x + toward;
+    }
+    if x == toward {
+        return toward;
+    }
+    if x == 0.0 {
+        let tiny = f64::from_bits(1);
+        return if toward > 0.0 { tiny } else { -tiny };
+    }
+    let bits = x.to_bits();
+    let away_from_zero = (toward > x) == (x > 0.0);
+    f64::from_bits(if away_from_zero { bits + 1 } else { bits - 1 })
+}
+
+/// SciPy's `find_active_constraints` for one component.
+fn active_constraint(x: f64, lb: f64, ub: f64, rtol: f64) -> i8 {
+    if rtol == 0.0 {
+        let mut a = 0;
+        if x <= lb {
+            a = -1;
+        }
+        if x >= ub {
+            a = 1;
+        }
+        return a;
+    }
+    let lower_dist = x - lb;
+    let upper_dist = ub - x;
+    let lower_threshold = rtol * abs(lb).max(1.0);
+    let upper_threshold = rtol * abs(ub).max(1.0);
+    let mut a = 0;
+    if lb.is_finite() && lower_dist <= upper_dist.min(lower_threshold) {
+        a = -1;
+    }
+    if ub.is_finite() && upper_dist <= lower_dist.min(upper_threshold) {
+        a = 1;
+    }
+    a
+}
+
+/// SciPy's `make_strictly_feasible`, in place (`rstep == 0` uses `nextafter`).
+fn make_strictly_feasible(x: &mut [f64], lb: &[f64], ub: &[f64], rstep: f64) {
+    for ((xi, &l), &u) in x.iter_mut().zip(lb).zip(ub) {
+        match active_constraint(*xi, l, u, rstep) {
+            -1 => {
+                *xi = if rstep == 0.0 {
+                    next_after(l, u)
+                } else {
+                    l + rstep * abs(l).max(1.0)
+                }
+            }
+            1 => {
+                *xi = if rstep == 0.0 {
+                    next_after(u, l)
+                } else {
+                    u - rstep * abs(u).max(1.0)
+                }
+            }
+            _ => {}
+        }
+        if *xi < l || *xi > u {
+            *xi = 0.5 * (l + u);
+        }
+    }
+}
+
+/// SciPy's `step_size_to_bound`: the smallest `t ≥ 0` with `x + t s` on a bound, and (into
+/// `hits`, if given) which components reach it (`-1` lower, `1` upper, `0` not).
+fn step_size_to_bound(
+    x: &[f64],
+    s: &[f64],
+    lb: &[f64],
+    ub: &[f64],
+    hits: Option<&mut [i8]>,
+) -> f64 {
+    let step = |i: usize| -> f64 {
+        if s[i] != 0.0 {
+            let a = (lb[i] - x[i]) / s[i];
+            let b = (ub[i] - x[i]) / s[i];
+            // np.maximum propagates NaN.
+            if a.is_nan() || b.is_nan() {
+                f64::NAN
+            } else {
+                a.max(b)
+            }
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut min_step = f64::INFINITY;
+    for i in 0..x.len() {
+        let t = step(i);
+        if t < min_step || t.is_nan() {
+            min_step = t;
+        }
+    }
+    if let Some(hits) = hits {
+        for (i, h) in hits.iter_mut().enumerate() {
+            *h = if step(i) == min_step && s[i] != 0.0 {
+                if s[i] > 0.0 { 1 } else { -1 }
+            } else {
+                0
+            };
+        }
+    }
+    min_step
+}
+
+/// SciPy's `intersect_trust_region`: roots `t` of `‖x + t s‖ = Δ` (negative, positive).
+fn intersect_trust_region(x: &[f64], s: &[f64], delta: f64) -> (f64, f64) {
+    let a = dot(s, s);
+    if a == 0.0 {
+        return (0.0, 0.0);
+    }
+    let b = dot(x, s);
+    // SciPy raises if `x` is outside the region; rounding can put it there by an ulp.
+    let c = (dot(x, x) - delta * delta).min(0.0);
+    let d = sqrt((b * b - a * c).max(0.0));
+    let q = -(b + if b.is_sign_negative() { -d } else { d });
+    if q == 0.0 {
+        return (0.0, 0.0);
+    }
+    let t1 = q / a;
+    let t2 = c / q;
+    if t1 < t2 { (t1, t2) } else { (t2, t1) }
+}
+
+/// SciPy's `minimize_quadratic_1d`: minimise `a t² + b t + c` on `[lb, ub]`.
+fn minimize_quadratic_1d(a: f64, b: f64, lb: f64, ub: f64, c: f64) -> (f64, f64) {
+    let value = |t: f64| t * (a * t + b) + c;
+    let mut best = (lb, value(lb));
+    let mut consider = |t: f64| {
+        let y = value(t);
+        if y < best.1 || (best.1.is_nan() && !y.is_nan()) {
+            best = (t, y);
+        }
+    };
+    consider(ub);
+    if a != 0.0 {
+        let extremum = -0.5 * b / a;
+        if lb < extremum && extremum < ub {
+            consider(extremum);
+        }
+    }
+    best
+}
+
+/// SciPy's `update_tr_radius`: new radius and the reduction ratio.
+fn update_tr_radius(
+    delta: f64,
+    actual: f64,
+    predicted: f64,
+    step_norm: f64,
+    bound_hit: bool,
+) -> (f64, f64) {
+    let ratio = if predicted > 0.0 {
+        actual / predicted
+    } else if predicted == 0.0 && actual == 0.0 {
+        1.0
+    } else {
+        0.0
+    };
+    let delta = if ratio < 0.25 {
+        0.25 * step_norm
+    } else if ratio > 0.75 && bound_hit {
+        2.0 * delta
+    } else {
+        delta
+    };
+    (delta, ratio)
+}
+
+/// SciPy's `check_termination`.
+fn check_termination(
+    d_f: f64,
+    f: f64,
+    dx_norm: f64,
+    x_norm: f64,
+    ratio: f64,
+    ftol: f64,
+    xtol: f64,
+) -> Option<TrfStatus> {
+    let ftol_ok = d_f < ftol * f && ratio > 0.25;
+    let xtol_ok = dx_norm < xtol * (xtol + x_norm);
+    match (ftol_ok, xtol_ok) {
+        (true, true) => Some(TrfStatus::FtolXtol),
+        (true, false) => Some(TrfStatus::Ftol),
+        (false, true) => Some(TrfStatus::Xtol),
+        (false, false) => None,
+    }
+}
+
+/// In place Householder QR of the column-major `rows × n` matrix `a`, applying the same
+/// reflections to `qf`; `hv` is scratch of length `rows`. On return the upper triangle of the
+/// first `n` rows of `a` is `R` and `qf = Qᵀ qf`.
+fn householder_qr(a: &mut [f64], rows: usize, n: usize, qf: &mut [f64], hv: &mut [f64]) {
+    for k in 0..n.min(rows) {
+        let col = &a[k * rows + k..(k + 1) * rows];
+        let nrm = norm(col);
+        if nrm == 0.0 {
+            continue;
+        }
+        let alpha = if col[0] > 0.0 { -nrm } else { nrm };
+        let v = &mut hv[k..rows];
+        v.copy_from_slice(col);
+        v[0] -= alpha;
+        let vtv = dot(v, v);
+        if vtv == 0.0 || !vtv.is_finite() {
+            continue;
+        }
+        let scale = 2.0 / vtv;
+        for j in k + 1..n {
+            let cj = &mut a[j * rows + k..(j + 1) * rows];
+            let t = scale * dot(v, cj);
+            for (c, &vi) in cj.iter_mut().zip(v.iter()) {
+                *c -= t * vi;
+            }
+        }
+        let q = &mut qf[k..rows];
+        let t = scale * dot(v, q);
+        for (c, &vi) in q.iter_mut().zip(v.iter()) {
+            *c -= t * vi;
+        }
+        a[k * rows + k] = alpha;
+    }
+}
+
+/// One-sided (Hestenes) Jacobi SVD of the column-major `n × n` matrix `w`, in place: on
+/// return `w = U Σ` (column `k` is `σ_k u_k`) and `vm = V`. `norms2` is scratch of length `n`.
+/// Returns `false` if it did not converge or met non-finite numbers.
+///
+/// Column pairs `(i, j)` are rotated until `|w_iᵀ w_j| ≤ n ε ‖w_i‖ ‖w_j‖` for all pairs; the
+/// squared column norms are recomputed each sweep and updated in between by
+/// `‖w_i‖² ← ‖w_i‖² − t γ`, `‖w_j‖² ← ‖w_j‖² + t γ` (Demmel & Veselić, SIAM J. Matrix Anal.
+/// Appl. 13, 1992).
+fn jacobi_svd(w: &mut [f64], vm: &mut [f64], norms2: &mut [f64], n: usize) -> bool {
+    // Monomorphise the common small sizes so that the column loops have constant length.
+    match n {
+        1 => jacobi_svd_n::<1>(w, vm, norms2, n),
+        2 => jacobi_svd_n::<2>(w, vm, norms2, n),
+        3 => jacobi_svd_n::<3>(w, vm, norms2, n),
+        4 => jacobi_svd_n::<4>(w, vm, norms2, n),
+        5 => jacobi_svd_n::<5>(w, vm, norms2, n),
+        6 => jacobi_svd_n::<6>(w, vm, norms2, n),
+        7 => jacobi_svd_n::<7>(w, vm, norms2, n),
+        8 => jacobi_svd_n::<8>(w, vm, norms2, n),
+        _ => jacobi_svd_n::<0>(w, vm, norms2, n),
+    }
+}
+
+/// [`jacobi_svd`] for `n == N` (or any `n` if `N == 0`).
+fn jacobi_svd_n<const N: usize>(
+    w: &mut [f64],
+    vm: &mut [f64],
+    norms2: &mut [f64],
+    n: usize,
+) -> bool {
+    let n = if N > 0 { N } else { n };
+    const MAX_SWEEPS: usize = 80;
+    vm.fill(0.0);
+    for i in 0..n {
+        vm[i * n + i] = 1.0;
+    }
+    if !all_finite(w) {
+        return false;
+    }
+    let tol = EPS * n as f64;
+    for _ in 0..MAX_SWEEPS {
+        for (k, nk) in norms2.iter_mut().enumerate() {
+            let c = &w[k * n..(k + 1) * n];
+            *nk = dot(c, c);
+        }
+        let mut rotated = false;
+        for i in 0..n {
+            for j in i + 1..n {
+                let (alpha, beta) = (norms2[i], norms2[j]);
+                let gamma = dot(&w[i * n..(i + 1) * n], &w[j * n..(j + 1) * n]);
+                if gamma == 0.0 || abs(gamma) <= tol * sqrt(alpha) * sqrt(beta) {
+                    continue;
+                }
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let az = abs(zeta);
+                let t = if az > 1e150 {
+                    0.5 / az
+                } else {
+                    1.0 / (az + sqrt(1.0 + az * az))
+                };
+                let t = if zeta < 0.0 { -t } else { t };
+                let c = 1.0 / sqrt(1.0 + t * t);
+                let s = c * t;
+                if !(c.is_finite() && s.is_finite()) {
+                    return false;
+                }
+                rotate_columns(w, n, i, j, c, s);
+                rotate_columns(vm, n, i, j, c, s);
+                norms2[i] = (alpha - t * gamma).max(0.0);
+                norms2[j] = beta + t * gamma;
+                rotated = true;
+            }
+        }
+        if !rotated {
+            return true;
+        }
+    }
+    false
+}
+
+#[inline]
+fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
+    // i < j: split so both columns can be borrowed mutably.
+    let (left, right) = m.split_at_mut(j * n);
+    let ci = &mut left[i * n..(i + 1) * n];
+    let cj = &mut right[..n];
+    for (a, b) in ci.iter_mut().zip(cj.iter_mut()) {
+        let (x, y) = (*a, *b);
+        *a = c * x - s * y;
+        *b = s * x + c * y;
+    }
+}
+
+/// Work buffers for one solve, allocated once.
+struct Work {
+    m: usize,
+    n: usize,
+    /// `Ĵ = J D`, column-major `m × n`.
+    jh: Vec<f64>,
+    /// Augmented matrix `[Ĵ; C^½]`, column-major `(m+n) × n`, then its QR.
+    aug: Vec<f64>,
+    /// `Qᵀ [r; 0]`.
+    qf: Vec<f64>,
+    /// Householder vector.
+    hv: Vec<f64>,
+    /// `U Σ` of `R` (n × n), then column norms are the singular values.
+    w: Vec<f64>,
+    /// `V` (n × n).
+    vm: Vec<f64>,
+    /// Singular values.
+    s: Vec<f64>,
+    /// `Σ Uᵀ [r; 0]`.
+    suf: Vec<f64>,
+    /// `Uᵀ [r; 0]` (0 where `σ = 0`).
+    uf: Vec<f64>,
+    s_max: f64,
+    s_min: f64,
+    g_h: Vec<f64>,
+    diag_h: Vec<f64>,
+    d: Vec<f64>,
+    // Candidate steps of `select_step`.
+    p: Vec<f64>,
+    p_h: Vec<f64>,
+    r: Vec<f64>,
+    r_h: Vec<f64>,
+    ag: Vec<f64>,
+    ag_h: Vec<f64>,
+    x_on_bound: Vec<f64>,
+    hits: Vec<i8>,
+    /// Scratch of length `n` for the secular iteration.
+    tmp_n: Vec<f64>,
+    /// Scratch of length `m` for `Ĵ s`.
+    tmp_m: Vec<f64>,
+    tmp_m2: Vec<f64>,
+}
+
+impl Work {
+    fn new(m: usize, n: usize) -> Self {
+        let rows = m + n;
+        Self {
+            m,
+            n,
+            jh: vec![0.0; m * n],
+            aug: vec![0.0; rows * n],
+            qf: vec![0.0; rows],
+            hv: vec![0.0; rows],
+            w: vec![0.0; n * n],
+            vm: vec![0.0; n * n],
+            s: vec![0.0; n],
+            suf: vec![0.0; n],
+            uf: vec![0.0; n],
+            s_max: 0.0,
+            s_min: 0.0,
+            g_h: vec![0.0; n],
+            diag_h: vec![0.0; n],
+            d: vec![0.0; n],
+            p: vec![0.0; n],
+            p_h: vec![0.0; n],
+            r: vec![0.0; n],
+            r_h: vec![0.0; n],
+            ag: vec![0.0; n],
+            ag_h: vec![0.0; n],
+            x_on_bound: vec![0.0; n],
+            hits: vec![0; n],
+            tmp_n: vec![0.0; n],
+            tmp_m: vec![0.0; m],
+            tmp_m2: vec![0.0; m],
+        }
+    }
+
+    /// `out = Ĵ s`.
+    fn jh_mul(jh: &[f64], m: usize, s: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        for (j, &sj) in s.iter().enumerate() {
+            if sj != 0.0 {
+                for (o, &a) in out.iter_mut().zip(&jh[j * m..(j + 1) * m]) {
+                    *o += a * sj;
+                }
+            }
+        }
+    }
+
+    /// SciPy's `evaluate_quadratic`: `½ sᵀ(ĴᵀĴ + diag_h)s + ĝᵀs`.
+    fn evaluate_quadratic(&mut self, which: Step) -> f64 {
+        let s = match which {
+            Step::P => &self.p_h,
+            Step::R => &self.r_h,
+            Step::Ag => &self.ag_h,
+        };
+        Self::jh_mul(&self.jh, self.m, s, &mut self.tmp_m);
+        let mut q = dot(&self.tmp_m, &self.tmp_m);
+        q += s
+            .iter()
+            .zip(&self.diag_h)
+            .map(|(si, di)| si * di * si)
+            .sum::<f64>();
+        0.5 * q + dot(s, &self.g_h)
+    }
+
+    fn step_h(&self, which: Step) -> &[f64] {
+        match which {
+            Step::P => &self.p_h,
+            Step::R => &self.r_h,
+            Step::Ag => &self.ag_h,
+        }
+    }
+
+    /// SciPy's `build_quadratic_1d` for the line `s0 + t s` (`s0 = p_h` if `with_s0`):
+    /// coefficients `(a, b, c)` of `a t² + b t + c`.
+    fn build_quadratic_1d(&mut self, which: Step, with_s0: bool) -> (f64, f64, f64) {
+        let m = self.m;
+        let s = match which {
+            Step::P => &self.p_h,
+            Step::R => &self.r_h,
+            Step::Ag => &self.ag_h,
+        };
+        Self::jh_mul(&self.jh, m, s, &mut self.tmp_m);
+        let mut a = dot(&self.tmp_m, &self.tmp_m);
+        a += s
+            .iter()
+            .zip(&self.diag_h)
+            .map(|(si, di)| si * di * si)
+            .sum::<f64>();
+        a *= 0.5;
+        let mut b = dot(&self.g_h, s);
+        let mut c = 0.0;
+        if with_s0 {
+            let s0 = &self.p_h;
+            Self::jh_mul(&self.jh, m, s0, &mut self.tmp_m2);
+            b += dot(&self.tmp_m2, &self.tmp_m);
+            c = 0.5 * dot(&self.tmp_m2, &self.tmp_m2) + dot(&self.g_h, s0);
+            for ((&s0i, &si), &di) in s0.iter().zip(s).zip(&self.diag_h) {
+                b += s0i * di * si;
+                c += 0.5 * s0i * di * s0i;
+            }
+        }
+        (a, b, c)
+    }
+
+    /// Build `Ĵ`, `[Ĵ; C^½]` and its SVD. Returns `false` if the SVD failed.
+    fn factorize(&mut self, jac: &DMatrix<f64>, f: &[f64]) -> bool {
+        let (m, n) = (self.m, self.n);
+        let rows = m + n;
+        let js = jac.as_slice();
+        for j in 0..n {
+            let dj = self.d[j];
+            let src = &js[j * m..(j + 1) * m];
+            let dst = &mut self.jh[j * m..(j + 1) * m];
+            for (o, &a) in dst.iter_mut().zip(src) {
+                *o = a * dj;
+            }
+            let col = &mut self.aug[j * rows..(j + 1) * rows];
+            col[..m].copy_from_slice(dst);
+            col[m..].fill(0.0);
+            col[m + j] = sqrt(self.diag_h[j]);
+        }
+        self.qf[..m].copy_from_slice(f);
+        self.qf[m..].fill(0.0);
+        householder_qr(&mut self.aug, rows, n, &mut self.qf, &mut self.hv);
+        for j in 0..n {
+            for i in 0..n {
+                self.w[j * n + i] = if i <= j { self.aug[j * rows + i] } else { 0.0 };
+            }
+        }
+        if !jacobi_svd(&mut self.w, &mut self.vm, &mut self.tmp_n, n) {
+            return false;
+        }
+        let (mut s_max, mut s_min) = (0.0f64, f64::INFINITY);
+        for k in 0..n {
+            let col = &self.w[k * n..(k + 1) * n];
+            let sigma = norm(col);
+            let suf = dot(col, &self.qf[..n]);
+            self.s[k] = sigma;
+            self.suf[k] = suf;
+            self.uf[k] = if sigma > 0.0 { suf / sigma } else { 0.0 };
+            s_max = s_max.max(sigma);
+            s_min = s_min.min(sigma);
+        }
+        self.s_max = s_max;
+        self.s_min = s_min;
+        all_finite(&self.s) && all_finite(&self.suf)
+    }
+
+    /// `‖suf ⊘ (s² + α)‖` and `φ'(α)`.
+    fn phi_and_derivative(&self, alpha: f64, delta: f64) -> (f64, f64) {
+        let mut p2 = 0.0;
+        let mut d3 = 0.0;
+        for (&sk, &sufk) in self.s.iter().zip(&self.suf) {
+            let denom = sk * sk + alpha;
+            let q = sufk / denom;
+            p2 += q * q;
+            d3 += sufk * sufk / (denom * denom * denom);
+        }
+        let p_norm = sqrt(p2);
+        (p_norm - delta, -d3 / p_norm)
+    }
+
+    /// `p_h = −V (coef)` for `coef` in `tmp_n`.
+    fn v_times_tmp_neg(&mut self) {
+        let n = self.n;
+        self.p_h.fill(0.0);
+        for k in 0..n {
+            let ck = self.tmp_n[k];
+            for (o, &v) in self.p_h.iter_mut().zip(&self.vm[k * n..(k + 1) * n]) {
+                *o -= v * ck;
+            }
+        }
+    }
+
+    /// SciPy's `solve_lsq_trust_region` (Moré's method on one SVD) into `p_h`; returns the new
+    /// Levenberg–Marquardt parameter.
+    fn solve_lsq_trust_region(&mut self, delta: f64, initial_alpha: f64) -> f64 {
+        const RTOL: f64 = 0.01;
+        const MAX_ITER: usize = 10;
+        let (m, n) = (self.m, self.n);
+        let full_rank = m >= n && self.s_min > EPS * m as f64 * self.s_max;
+        if full_rank {
+            for k in 0..n {
+                self.tmp_n[k] = self.uf[k] / self.s[k];
+            }
+            self.v_times_tmp_neg();
+            if norm(&self.p_h) <= delta {
+                return 0.0;
+            }
+        }
+        let mut alpha_upper = norm(&self.suf) / delta;
+        let mut alpha_lower = if full_rank {
+            let (phi, phi_prime) = self.phi_and_derivative(0.0, delta);
+            -phi / phi_prime
+        } else {
+            0.0
+        };
+        let mut alpha = if !full_rank && initial_alpha == 0.0 {
+            (0.001 * alpha_upper).max(sqrt(alpha_lower * alpha_upper))
+        } else {
+            initial_alpha
+        };
+        for _ in 0..MAX_ITER {
+            if alpha < alpha_lower || alpha > alpha_upper {
+                alpha = (0.001 * alpha_upper).max(sqrt(alpha_lower * alpha_upper));
+            }
+            let (phi, phi_prime) = self.phi_and_derivative(alpha, delta);
+            if phi < 0.0 {
+                alpha_upper = alpha;
+            }
+            let ratio = phi / phi_prime;
+            alpha_lower = alpha_lower.max(alpha - ratio);
+            alpha -= (phi + delta) * ratio / delta;
+            if abs(phi) < RTOL * delta {
+                break;
+            }
+        }
+        for k in 0..n {
+            self.tmp_n[k] = self.suf[k] / (self.s[k] * self.s[k] + alpha);
+        }
+        self.v_times_tmp_neg();
+        let scale = delta / norm(&self.p_h);
+        for p in self.p_h.iter_mut() {
+            *p *= scale;
+        }
+        alpha
+    }
+
+    /// SciPy's `select_step`, with the trust-region solution in `p_h` (and `p = D p_h`).
+    /// Returns which candidate won and the predicted reduction `−m(ŝ)`.
+    fn select_step(
+        &mut self,
+        x: &[f64],
+        lb: &[f64],
+        ub: &[f64],
+        delta: f64,
+        theta: f64,
+    ) -> (Step, f64) {
+        let n = self.n;
+        let inside = (0..n).all(|i| {
+            let xi = x[i] + self.p[i];
+            xi >= lb[i] && xi <= ub[i]
+        });
+        if inside {
+            let value = self.evaluate_quadratic(Step::P);
+            return (Step::P, -value);
+        }
+
+        let p_stride = step_size_to_bound(x, &self.p, lb, ub, Some(&mut self.hits));
+
+        // Reflected direction.
+        for i in 0..n {
+            self.r_h[i] = if self.hits[i] != 0 {
+                -self.p_h[i]
+            } else {
+                self.p_h[i]
+            };
+            self.r[i] = self.d[i] * self.r_h[i];
+        }
+
+        // Restrict the trust-region step so that it hits the bound.
+        for (((p, p_h), xb), &xi) in self
+            .p
+            .iter_mut()
+            .zip(&mut self.p_h)
+            .zip(&mut self.x_on_bound)
+            .zip(x)
+        {
+            *p *= p_stride;
+            *p_h *= p_stride;
+            *xb = xi + *p;
+        }
+
+        let (_, to_tr) = intersect_trust_region(&self.p_h, &self.r_h, delta);
+        let to_bound = step_size_to_bound(&self.x_on_bound, &self.r, lb, ub, None);
+
+        let r_stride = if to_tr < to_bound { to_tr } else { to_bound };
+        let (r_stride_l, r_stride_u) = if r_stride > 0.0 {
+            let l = (1.0 - theta) * p_stride / r_stride;
+            let u = if r_stride == to_bound {
+                theta * to_bound
+            } else {
+                to_tr
+            };
+            (l, u)
+        } else {
+            (0.0, -1.0)
+        };
+
+        let r_value = if r_stride_l <= r_stride_u {
+            let (a, b, c) = self.build_quadratic_1d(Step::R, true);
+            let (stride, value) = minimize_quadratic_1d(a, b, r_stride_l, r_stride_u, c);
+            for i in 0..n {
+                self.r_h[i] = self.r_h[i] * stride + self.p_h[i];
+                self.r[i] = self.r_h[i] * self.d[i];
+            }
+            value
+        } else {
+            f64::INFINITY
+        };
+
+        // Make p strictly interior.
+        for i in 0..n {
+            self.p[i] *= theta;
+            self.p_h[i] *= theta;
+        }
+        let p_value = self.evaluate_quadratic(Step::P);
+
+        for i in 0..n {
+            self.ag_h[i] = -self.g_h[i];
+            self.ag[i] = self.d[i] * self.ag_h[i];
+        }
+        let ag_h_norm = norm(&self.ag_h);
+        let ag_value = if ag_h_norm > 0.0 {
+            let to_tr = delta / ag_h_norm;
+            let to_bound = step_size_to_bound(x, &self.ag, lb, ub, None);
+            let ag_stride = if to_bound < to_tr {
+                theta * to_bound
+            } else {
+                to_tr
+            };
+            let (a, b, _) = self.build_quadratic_1d(Step::Ag, false);
+            let (stride, value) = minimize_quadratic_1d(a, b, 0.0, ag_stride, 0.0);
+            for i in 0..n {
+                self.ag_h[i] *= stride;
+                self.ag[i] *= stride;
+            }
+            value
+        } else {
+            // ĝ = 0: the gradient step is the null step (SciPy would produce NaN here).
+            self.ag_h.fill(0.0);
+            self.ag.fill(0.0);
+            0.0
+        };
+
+        if p_value < r_value && p_value < ag_value {
+            (Step::P, -p_value)
+        } else if r_value < p_value && r_value < ag_value {
+            (Step::R, -r_value)
+        } else {
+            (Step::Ag, -ag_value)
+        }
+    }
+
+    fn step(&self, which: Step) -> &[f64] {
+        match which {
+            Step::P => &self.p,
+            Step::R => &self.r,
+            Step::Ag => &self.ag,
+        }
+    }
+}
+
+/// Which candidate of `select_step` was taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Step {
+    P,
+    R,
+    Ag,
+}
+
+/// `v` and `dv` of Coleman–Li scaling; returns `‖v ⊙ g‖_∞`.
+fn cl_scaling_vector(
+    x: &[f64],
+    g: &[f64],
+    lb: &[f64],
+    ub: &[f64],
+    v: &mut [f64],
+    dv: &mut [f64],
+) -> f64 {
+    let mut g_norm = 0.0f64;
+    for i in 0..x.len() {
+        v[i] = 1.0;
+        dv[i] = 0.0;
+        if g[i] < 0.0 && ub[i].is_finite() {
+            v[i] = ub[i] - x[i];
+            dv[i] = -1.0;
+        }
+        if g[i] > 0.0 && lb[i].is_finite() {
+            v[i] = x[i] - lb[i];
+            dv[i] = 1.0;
+        }
+        let gv = abs(g[i] * v[i]);
+        // np.linalg.norm(ord=inf) propagates NaN.
+        if gv > g_norm || gv.is_nan() {
+            g_norm = gv;
+        }
+    }
+    g_norm
+}
+
+/// `g = Jᵀ f`; returns whether `J` and `g` are finite.
+fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
+    let m = f.len();
+    let js = jac.as_slice();
+    for (j, gj) in g.iter_mut().enumerate() {
+        *gj = dot(&js[j * m..(j + 1) * m], f);
+    }
+    all_finite(js) && all_finite(g)
+}
+
+fn eval_jacobian<R: Residuals>(
+    problem: &mut R,
+    x: &[f64],
+    jac: &mut DMatrix<f64>,
+) -> Result<(), TrfError> {
+    let (m, n) = (jac.nrows(), jac.ncols());
+    jac.fill(0.0);
+    problem.jacobian(x, jac);
+    if jac.nrows() != m || jac.ncols() != n {
+        return Err(TrfError::JacobianShape {
+            rows: jac.nrows(),
+            cols: jac.ncols(),
+            expected_rows: m,
+            expected_cols: n,
+        });
+    }
+    Ok(())
+}
+
+fn validate(x0: &[f64], lb: &[f64], ub: &[f64], options: &TrfOptions) -> Result<(), TrfError> {
+    let n = x0.len();
+    if n == 0 || lb.len() != n || ub.len() != n {
+        return Err(TrfError::DimensionMismatch {
+            x0: n,
+            lb: lb.len(),
+            ub: ub.len(),
+        });
+    }
+    for (index, (&l, &u)) in lb.iter().zip(ub).enumerate() {
+        // `!(l < u)` is also true for NaN.
+        if l.is_nan() || u.is_nan() || l >= u {
+            return Err(TrfError::InfeasibleBounds {
+                index,
+                lb: l,
+                ub: u,
+            });
+        }
+    }
+    if let Some(index) = x0.iter().position(|x| !x.is_finite()) {
+        return Err(TrfError::NonFiniteX0 { index });
+    }
+    let tols = [options.ftol, options.xtol, options.gtol];
+    if tols.iter().any(|t| t.is_nan() || *t < 0.0) {
+        return Err(TrfError::InvalidOptions(
+            "tolerances must be non-negative numbers",
+        ));
+    }
+    if tols.iter().all(|t| *t < EPS) {
+        return Err(TrfError::InvalidOptions(
+            "at least one of ftol, xtol, gtol must be above machine epsilon",
+        ));
+    }
+    if options.max_nfev == Some(0) {
+        return Err(TrfError::InvalidOptions("max_nfev must be positive"));
+    }
+    Ok(())
 }
 
 /// Solve `min ½‖r(x)‖²` subject to `lb ≤ x ≤ ub`.
+///
+/// `lb` and `ub` may hold `±∞`. `x0` is clipped into the box and moved strictly inside it
+/// (SciPy itself rejects a start outside the box; clipping first then follows it exactly).
+/// See the [module documentation](self) for the algorithm and stopping rules.
 pub fn least_squares_trf<R: Residuals>(
     problem: &mut R,
     x0: &[f64],
@@ -104,6 +1154,199 @@ pub fn least_squares_trf<R: Residuals>(
     ub: &[f64],
     options: &TrfOptions,
 ) -> Result<TrfResult, TrfError> {
-    let _ = (problem, x0, lb, ub, options);
-    unimplemented!("being written")
+    validate(x0, lb, ub, options)?;
+    let n = x0.len();
+    let m = problem.len();
+    let (ftol, xtol, gtol) = (options.ftol, options.xtol, options.gtol);
+    let max_nfev = options.max_nfev.unwrap_or(100 * n);
+
+    let mut x: Vec<f64> = x0
+        .iter()
+        .zip(lb.iter().zip(ub))
+        .map(|(&xi, (&l, &u))| xi.max(l).min(u))
+        .collect();
+    make_strictly_feasible(&mut x, lb, ub, 1e-10);
+
+    let mut f = vec![0.0; m];
+    problem.residuals(&x, &mut f);
+    let mut nfev = 1;
+    if !all_finite(&f) {
+        return Err(TrfError::NonFiniteStart);
+    }
+    let mut jac = DMatrix::<f64>::zeros(m, n);
+    eval_jacobian(problem, &x, &mut jac)?;
+    let mut njev = 1;
+    let mut cost = 0.5 * dot(&f, &f);
+
+    let mut g = vec![0.0; n];
+    let mut v = vec![0.0; n];
+    let mut dv = vec![0.0; n];
+    let mut x_new = vec![0.0; n];
+    let mut f_new = vec![0.0; m];
+    let mut w = Work::new(m, n);
+
+    let mut status: Option<TrfStatus> = None;
+    let mut g_norm;
+
+    if !compute_grad(&jac, &f, &mut g) {
+        g_norm = cl_scaling_vector(&x, &g, lb, ub, &mut v, &mut dv);
+        status = Some(TrfStatus::NumericalFailure);
+    } else {
+        cl_scaling_vector(&x, &g, lb, ub, &mut v, &mut dv);
+        let mut delta = sqrt(x.iter().zip(&v).map(|(&xi, &vi)| xi * xi / vi).sum::<f64>());
+        if delta == 0.0 || !delta.is_finite() {
+            delta = 1.0;
+        }
+        let mut alpha = 0.0;
+
+        loop {
+            g_norm = cl_scaling_vector(&x, &g, lb, ub, &mut v, &mut dv);
+            if g_norm < gtol {
+                status = Some(TrfStatus::Gtol);
+            }
+            if status.is_some() || nfev >= max_nfev {
+                break;
+            }
+
+            for i in 0..n {
+                w.d[i] = sqrt(v[i]);
+                w.diag_h[i] = g[i] * dv[i];
+                w.g_h[i] = w.d[i] * g[i];
+            }
+            if !w.factorize(&jac, &f) {
+                status = Some(TrfStatus::NumericalFailure);
+                break;
+            }
+
+            let theta = (1.0 - g_norm).max(0.995);
+            let mut actual_reduction = -1.0;
+            let mut cost_new = cost;
+            while actual_reduction <= 0.0 && nfev < max_nfev {
+                alpha = w.solve_lsq_trust_region(delta, alpha);
+                if !all_finite(&w.p_h) {
+                    status = Some(TrfStatus::NumericalFailure);
+                    break;
+                }
+                for i in 0..n {
+                    w.p[i] = w.d[i] * w.p_h[i];
+                }
+                let (which, predicted_reduction) = w.select_step(&x, lb, ub, delta, theta);
+                let step = w.step(which);
+                if !all_finite(step) {
+                    status = Some(TrfStatus::NumericalFailure);
+                    break;
+                }
+                for i in 0..n {
+                    x_new[i] = x[i] + step[i];
+                }
+                make_strictly_feasible(&mut x_new, lb, ub, 0.0);
+                problem.residuals(&x_new, &mut f_new);
+                nfev += 1;
+
+                let step_h_norm = norm(w.step_h(which));
+                if !all_finite(&f_new) {
+                    delta = 0.25 * step_h_norm;
+                    continue;
+                }
+
+                cost_new = 0.5 * dot(&f_new, &f_new);
+                actual_reduction = cost - cost_new;
+                let (delta_new, ratio) = update_tr_radius(
+                    delta,
+                    actual_reduction,
+                    predicted_reduction,
+                    step_h_norm,
+                    step_h_norm > 0.95 * delta,
+                );
+                let step_norm = norm(w.step(which));
+                status = check_termination(
+                    actual_reduction,
+                    cost,
+                    step_norm,
+                    norm(&x),
+                    ratio,
+                    ftol,
+                    xtol,
+                );
+                if status.is_some() {
+                    break;
+                }
+                alpha *= delta / delta_new;
+                delta = delta_new;
+            }
+            if status == Some(TrfStatus::NumericalFailure) {
+                break;
+            }
+
+            if actual_reduction > 0.0 {
+                core::mem::swap(&mut x, &mut x_new);
+                core::mem::swap(&mut f, &mut f_new);
+                cost = cost_new;
+                eval_jacobian(problem, &x, &mut jac)?;
+                njev += 1;
+                if !compute_grad(&jac, &f, &mut g) {
+                    g_norm = cl_scaling_vector(&x, &g, lb, ub, &mut v, &mut dv);
+                    status = Some(TrfStatus::NumericalFailure);
+                    break;
+                }
+            }
+        }
+    }
+
+    let status = status.unwrap_or(TrfStatus::MaxEvaluations);
+    let active_mask = x
+        .iter()
+        .zip(lb.iter().zip(ub))
+        .map(|(&xi, (&l, &u))| active_constraint(xi, l, u, xtol))
+        .collect();
+    Ok(TrfResult {
+        x,
+        cost,
+        fun: f,
+        grad: g,
+        optimality: g_norm,
+        nfev,
+        njev,
+        status,
+        active_mask,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn next_after_steps_one_ulp() {
+        assert_eq!(next_after(1.0, 2.0), 1.0 + EPS);
+        assert_eq!(next_after(1.0, 0.0), 1.0 - EPS / 2.0);
+        assert_eq!(next_after(-1.0, 0.0), -1.0 + EPS / 2.0);
+        assert_eq!(next_after(0.0, -1.0), -f64::from_bits(1));
+        assert_eq!(next_after(f64::NEG_INFINITY, 0.0), -f64::MAX);
+    }
+
+    #[test]
+    fn jacobi_svd_reconstructs() {
+        let n = 3;
+        let a = [2.0, -1.0, 0.5, 1.0, 3.0, 0.0, 0.25, 0.0, 1.0];
+        let mut w = a;
+        let mut vm = [0.0; 9];
+        let mut scratch = [0.0; 3];
+        assert!(jacobi_svd(&mut w, &mut vm, &mut scratch, n));
+        // a = (U Σ) Vᵀ
+        for i in 0..n {
+            for j in 0..n {
+                let rec: f64 = (0..n).map(|k| w[k * n + i] * vm[k * n + j]).sum();
+                assert!((rec - a[j * n + i]).abs() < 1e-14);
+            }
+        }
+    }
+
+    #[test]
+    fn quadratic_1d_picks_interior_minimum() {
+        let (t, y) = minimize_quadratic_1d(1.0, -2.0, 0.0, 5.0, 0.0);
+        assert_eq!((t, y), (1.0, -1.0));
+        let (t, _) = minimize_quadratic_1d(1.0, -2.0, 2.0, 5.0, 0.0);
+        assert_eq!(t, 2.0);
+    }
 }
