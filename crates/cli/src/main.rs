@@ -1,1 +1,39 @@
-fn main() {}
+//! `terrastride`: proprioceptive terrain characterisation and online gait adaptation for
+//! legged robots. This binary parses, validates, calls the libraries, and reports errors once.
+
+use clap::{Parser, Subcommand};
+
+mod scan;
+
+/// Feel the terrain through the servos, adapt the gait to it.
+///
+/// terrastride implements Williamson, Kottege & Moghadam, "Terrain Characterisation and Gait
+/// Adaptation by a Hexapod Robot" (ACRA 2016): a time-invariant gait phase, the terrain
+/// characteristics slippage, sinkage and resistance, power-law terrain models and a Dual
+/// Extended Kalman Filter that adapts leg height and stride length online.
+#[derive(Parser, Debug)]
+#[command(name = "terrastride", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the Dynamixel servos on a serial bus, with model number and firmware.
+    Scan(scan::ScanArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Scan(args) => scan::run(&args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
