@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 
 mod scan;
+mod walk;
 
 /// Feel the terrain through the servos, adapt the gait to it.
 ///
@@ -22,12 +23,16 @@ struct Cli {
 enum Command {
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
     Scan(scan::ScanArgs),
+    /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
+    /// the characteristics of every gait cycle.
+    Walk(walk::WalkArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Scan(args) => scan::run(&args),
+        Command::Walk(args) => walk::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

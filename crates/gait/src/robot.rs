@@ -97,7 +97,7 @@ pub struct LegTemplate {
     pub femur_limits: [f64; 2],
     /// Tibia joint limits in rad.
     pub tibia_limits: [f64; 2],
-    /// Viscous joint damping at the output in N·m·s/rad.
+    /// Viscous joint damping at the output beyond the motor back-EMF, N·m·s/rad.
     pub joint_damping: f64,
 }
 

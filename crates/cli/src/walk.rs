@@ -1,0 +1,198 @@
+//! `terrastride walk`: walk a fixed tripod gait on the simulator and report what it measured.
+//!
+//! Millimetres at this edge (as the paper gives L_H and S_L); SI inside.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use terrastride_core::binner::Estimate;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::robot::RobotDescription;
+use terrastride_sim::hexapod::TelemetryConfig;
+use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
+use terrastride_sim::walk::{WalkReport, WalkSpec};
+
+/// Walk a fixed gait on a simulated terrain.
+#[derive(clap::Args, Debug)]
+pub struct WalkArgs {
+    /// Built-in terrain: concrete, carpet, grass or mulch.
+    #[arg(
+        long,
+        conflicts_with = "terrain_file",
+        required_unless_present = "terrain_file"
+    )]
+    pub terrain: Option<String>,
+    /// Terrain (or course) TOML file.
+    #[arg(long, value_name = "PATH")]
+    pub terrain_file: Option<PathBuf>,
+    /// Leg height L_H, mm.
+    #[arg(long, value_name = "MM")]
+    pub leg_height: f64,
+    /// Stride length S_L, mm.
+    #[arg(long, value_name = "MM")]
+    pub stride: f64,
+    /// Step frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 1.0)]
+    pub frequency: f64,
+    /// Walking time, s.
+    #[arg(long, value_name = "S")]
+    pub duration: f64,
+    /// Seed of every random element.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
+    /// Servo polling rate, Hz per servo.
+    #[arg(long, value_name = "HZ", default_value_t = 25.0)]
+    pub telemetry_rate: f64,
+    /// Fraction of status packets dropped at random.
+    #[arg(long, value_name = "P", default_value_t = 0.10)]
+    pub drop: f64,
+    /// Physics step, ms.
+    #[arg(long, value_name = "MS", default_value_t = 1.0)]
+    pub dt_ms: f64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Run the subcommand.
+pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
+    let terrain = match (&args.terrain, &args.terrain_file) {
+        (Some(name), None) => Terrain::builtin(name)
+            .with_context(|| format!("built-in terrains: {}", BUILTIN_NAMES.join(", ")))?,
+        (None, Some(path)) => Terrain::from_file(path)?,
+        _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
+    };
+    let robot = RobotDescription::phantomx();
+    let bounds = GaitBounds::for_robot(&robot);
+    let params = GaitParams {
+        leg_height_m: args.leg_height * 1e-3,
+        stride_m: args.stride * 1e-3,
+        frequency_hz: args.frequency,
+    };
+    if let Err(e) = bounds.check(&params) {
+        bail!(
+            "{e}; bounds: leg height {:.0}–{:.0} mm, stride {:.0}–{:.1} mm, frequency {}–{} Hz",
+            bounds.leg_height_m[0] * 1e3,
+            bounds.leg_height_m[1] * 1e3,
+            bounds.stride_m[0] * 1e3,
+            bounds.stride_m[1] * 1e3,
+            bounds.frequency_hz[0],
+            bounds.frequency_hz[1]
+        );
+    }
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        bail!("--duration must be in (0, 3600] s, got {}", args.duration);
+    }
+    let mut spec = WalkSpec::new(terrain, params, args.duration, args.seed);
+    spec.sim.dt_s = args.dt_ms * 1e-3;
+    spec.sim.telemetry = TelemetryConfig {
+        rate_hz: args.telemetry_rate,
+        drop_probability: args.drop,
+        ..TelemetryConfig::paper()
+    };
+
+    let bar = if args.duration >= 5.0 {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "walking {bar:40} {percent:>3}% simulated, eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    let report = terrastride_sim::walk::run(&spec, |f| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    })?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_text(&report);
+    }
+    Ok(())
+}
+
+fn fmt_est(e: &Option<Estimate>) -> String {
+    match e {
+        Some(e) => format!(
+            "{:>7.4} [{:.4}, {:.4}] n={:<3}",
+            e.value, e.ci95_lo, e.ci95_hi, e.samples
+        ),
+        None => format!("{:>7} {:>16} n={:<3}", "—", "", 0),
+    }
+}
+
+fn print_text(r: &WalkReport) {
+    println!(
+        "walk on {}: L_H {:.0} mm, S_L {:.0} mm, {:.2} Hz, {:.1} s, seed {}",
+        r.terrain,
+        r.leg_height_m * 1e3,
+        r.stride_m * 1e3,
+        r.frequency_hz,
+        r.duration_s,
+        r.seed
+    );
+    println!(
+        "distance        {:.3} m forward ({:.1} % of the no-slip {:.3} m), {:+.3} m sideways",
+        r.distance_m,
+        100.0 * r.distance_m / r.no_slip_distance_m.max(1e-9),
+        r.no_slip_distance_m,
+        r.lateral_m
+    );
+    println!("speed           {:.4} m/s", r.speed_mps);
+    println!("heading drift   {:+.2}°", r.heading_drift_deg);
+    println!(
+        "upright         {} (min body up-z {:.3})",
+        if r.upright { "yes" } else { "NO" },
+        r.min_up_z
+    );
+    println!("bus current     {:.3} A (mean)", r.mean_bus_current_a);
+    println!("cost of transp. {:.2}", r.cost_of_transport);
+    println!(
+        "|torque| mean   coxa {:.3}, femur {:.3}, tibia {:.3} N·m",
+        r.mean_abs_torque_nm[0], r.mean_abs_torque_nm[1], r.mean_abs_torque_nm[2]
+    );
+    println!(
+        "feet (truth)    slip {:.4} m/s, sinkage {:.2} mm, in contact {:.0} %",
+        r.feet.mean_slip_speed_mps,
+        r.feet.mean_sinkage_m * 1e3,
+        100.0 * r.feet.contact_fraction
+    );
+    println!(
+        "telemetry       {:.1} Hz per servo delivered, {:.1} % lost",
+        r.telemetry_rate_hz,
+        100.0 * r.drop_fraction
+    );
+    println!(
+        "simulation      {} steps in {:.2} s wall, real-time factor {:.1}×",
+        r.steps, r.wall_s, r.real_time_factor
+    );
+    println!();
+    println!(
+        "cycle  {:<38} {:<38} {:<38}",
+        "slippage 1/(N·m) [95 %]", "sinkage N·m [95 %]", "resistance N·m [95 %]"
+    );
+    for c in &r.cycles {
+        println!(
+            "{:>5}  {:<38} {:<38} {:<38}",
+            c.cycle,
+            fmt_est(&c.robot.slippage),
+            fmt_est(&c.robot.sinkage),
+            fmt_est(&c.robot.resistance)
+        );
+    }
+    let m = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.4}"));
+    println!(
+        " mean  {:<38} {:<38} {:<38}",
+        m(r.means.slippage),
+        m(r.means.sinkage),
+        m(r.means.resistance)
+    );
+}

@@ -1,0 +1,84 @@
+//! Errors of the simulator.
+
+use thiserror::Error;
+
+/// A terrain that cannot be used.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum TerrainError {
+    /// The file could not be read.
+    #[error("{path}: {message}")]
+    Io {
+        /// Path.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+    /// Not valid TOML or a field of the wrong type / unknown field.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File (or built-in name).
+        origin: String,
+        /// The parser's message with line and column.
+        message: String,
+    },
+    /// A required table is missing.
+    #[error("{origin}: missing table `{field}`")]
+    Missing {
+        /// File.
+        origin: String,
+        /// Dotted path of the table.
+        field: String,
+    },
+    /// A value is out of its physical range.
+    #[error("{origin}: field `{field}` = {value}: {reason}")]
+    Invalid {
+        /// File.
+        origin: String,
+        /// Dotted field path.
+        field: String,
+        /// Offending value.
+        value: f64,
+        /// What is required, with the unit.
+        reason: String,
+    },
+    /// No built-in terrain of that name.
+    #[error("unknown built-in terrain `{name}` (built in: {known})")]
+    UnknownBuiltin {
+        /// Name asked for.
+        name: String,
+        /// The names that exist.
+        known: String,
+    },
+}
+
+/// A simulation that cannot be set up or continued.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum SimError {
+    /// A configuration value is out of range.
+    #[error("simulation config `{field}` = {value}: {reason}")]
+    Config {
+        /// Field.
+        field: &'static str,
+        /// Value.
+        value: f64,
+        /// Requirement.
+        reason: &'static str,
+    },
+    /// The goals do not fit the robot.
+    #[error("goals for {got} legs, robot has {expected}")]
+    GoalShape {
+        /// Legs in the goals.
+        got: usize,
+        /// Legs of the robot.
+        expected: usize,
+    },
+    /// The neutral stance is not reachable (bad robot description).
+    #[error("initial stance: {0}")]
+    Stance(String),
+    /// The state became non-finite (the integration diverged).
+    #[error("simulation diverged at t = {time_s} s")]
+    Diverged {
+        /// Time, s.
+        time_s: f64,
+    },
+}

@@ -1,0 +1,814 @@
+//! The simulated hexapod: rapier multibody, our servos, our contact, telemetry, ground truth.
+//!
+//! # Mechanics
+//! The body and the 18 leg links are rapier rigid bodies without colliders; mass properties
+//! are set directly from the robot description (body: uniform box; coxa and femur: rods along
+//! the link; tibia: rod plus the foot sphere at its end). They form one reduced-coordinate
+//! multibody (6 free-floating DoF + 18 revolute joints). Per joint DoF the multibody carries
+//! the servo's reflected rotor inertia (armature), its back-EMF slope plus bearing damping
+//! (implicit viscous damping) and gear friction (implicit Coulomb joint friction); the
+//! remaining servo torque `τ_stall · duty` and the contact forces are applied explicitly as
+//! external torques and forces each step. Gravity is −9.81 m/s² along world z.
+//!
+//! # Frames
+//! World: x forward at start, y left, z up; the ground's undisturbed datum is z = 0. Body:
+//! as in the robot description. Each link's rigid-body frame is aligned with the body frame
+//! when all joint angles are zero, so a joint's axis has the same coordinates in its parent's
+//! and child's frames; link geometry is rotated by the leg's mount yaw inside those frames.
+//!
+//! # Telemetry
+//! See [`TelemetryConfig`]: each servo is polled round-robin at `rate_hz` (jittered), status
+//! packets arrive after `latency_s`, a fraction is dropped at random, and none arrive during
+//! periodic gaps (the paper's microcontroller sending commands). Positions are quantised to
+//! the servo's 1024 units and loads to the AX-12A Present Load register (10 bits + direction).
+//! Ground truth (pose, velocity, per-foot slip and sinkage, bus current) is sampled at
+//! `ground_truth_period_s`; the bus current also at `current_period_s` as a current sensor
+//! would (1 mA resolution).
+
+use rapier3d_f64::prelude::*;
+use terrastride_core::telemetry::{JointRole, ServoSample};
+use terrastride_gait::plant::{
+    CurrentSample, FootTruth, GroundTruthSample, JointGoals, Plant, Telemetry,
+};
+use terrastride_gait::robot::RobotDescription;
+
+use crate::contact::{FootContact, Ground};
+use crate::error::SimError;
+use crate::rng::Rng;
+use crate::servo::ServoModel;
+use crate::terrain::Terrain;
+
+type Vec3 = Vector;
+type Quat = Rotation;
+
+/// Servo telemetry as the bus delivers it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TelemetryConfig {
+    /// Polling rate per servo, Hz (the paper's bus: 20–30 Hz).
+    pub rate_hz: f64,
+    /// Probability that a status packet is lost.
+    pub drop_probability: f64,
+    /// Period of the gaps during which no packet arrives, s (0: no gaps).
+    pub gap_period_s: f64,
+    /// Duration of each gap, s.
+    pub gap_duration_s: f64,
+    /// Standard deviation of the poll-time jitter, s.
+    pub jitter_s: f64,
+    /// Delay from sampling to arrival, s (return delay + transfer).
+    pub latency_s: f64,
+}
+
+impl TelemetryConfig {
+    /// The paper's bus: 25 Hz, 10 % drops, a 100 ms gap every 2 s, 2 ms jitter, 1.5 ms latency.
+    pub fn paper() -> Self {
+        TelemetryConfig {
+            rate_hz: 25.0,
+            drop_probability: 0.10,
+            gap_period_s: 2.0,
+            gap_duration_s: 0.1,
+            jitter_s: 0.002,
+            latency_s: 0.0015,
+        }
+    }
+
+    /// Lossless telemetry at `rate_hz` (no drops, gaps or jitter).
+    pub fn lossless(rate_hz: f64) -> Self {
+        TelemetryConfig {
+            rate_hz,
+            drop_probability: 0.0,
+            gap_period_s: 0.0,
+            gap_duration_s: 0.0,
+            jitter_s: 0.0,
+            latency_s: 0.0,
+        }
+    }
+}
+
+/// Electrical parameters beyond the servos'.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElectricalConfig {
+    /// Current of the controller board and other electronics on the same supply, A.
+    pub electronics_current_a: f64,
+}
+
+/// Simulation settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Physics step, s (default 0.5 ms, the fastest step that passes the accuracy test).
+    pub dt_s: f64,
+    /// Rapier solver iterations per step.
+    pub solver_iterations: usize,
+    /// Seed of every random element (terrain relief, telemetry drops and jitter).
+    pub seed: u64,
+    /// Servo telemetry.
+    pub telemetry: TelemetryConfig,
+    /// Electrical model.
+    pub electrical: ElectricalConfig,
+    /// Coulomb gear friction at each servo output, N·m.
+    pub gear_friction_nm: f64,
+    /// Ground-truth sampling period, s.
+    pub ground_truth_period_s: f64,
+    /// Bus-current sensor period, s.
+    pub current_period_s: f64,
+    /// Probability that a goal packet is lost on the way to the servos.
+    pub goal_drop_probability: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            // 0.5 ms: within 1 % of the converged reference (0.25 ms) on distance, joint loads
+            // and current; 1 ms is within 1 % on distance but 30–40 % off on joint loads
+            // (see BENCHMARKS.md, "Simulator").
+            dt_s: 5e-4,
+            solver_iterations: 1,
+            seed: 0,
+            telemetry: TelemetryConfig::paper(),
+            electrical: ElectricalConfig {
+                electronics_current_a: 0.3,
+            },
+            gear_friction_nm: 0.02,
+            ground_truth_period_s: 0.01,
+            current_period_s: 0.01,
+            goal_drop_probability: 0.0,
+        }
+    }
+}
+
+impl SimConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        let bad = |field, value, reason| {
+            Err(SimError::Config {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0 && self.dt_s <= 0.01) {
+            return bad("dt_s", self.dt_s, "must be in (0, 0.01] s");
+        }
+        if self.solver_iterations == 0 || self.solver_iterations > 100 {
+            return bad(
+                "solver_iterations",
+                self.solver_iterations as f64,
+                "must be in [1, 100]",
+            );
+        }
+        let t = &self.telemetry;
+        if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.rate_hz <= 2000.0) {
+            return bad("telemetry.rate_hz", t.rate_hz, "must be in (0, 2000] Hz");
+        }
+        if !(0.0..=1.0).contains(&t.drop_probability) {
+            return bad(
+                "telemetry.drop_probability",
+                t.drop_probability,
+                "must be in [0, 1]",
+            );
+        }
+        let non_negative = [t.gap_period_s, t.gap_duration_s, t.jitter_s, t.latency_s]
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0);
+        if !non_negative {
+            return bad(
+                "telemetry.gap_period_s",
+                t.gap_period_s,
+                "gap period, gap duration, jitter and latency must be >= 0 s",
+            );
+        }
+        if !(self.ground_truth_period_s > 0.0 && self.current_period_s > 0.0) {
+            return bad(
+                "ground_truth_period_s",
+                self.ground_truth_period_s,
+                "sampling periods must be > 0 s",
+            );
+        }
+        if !(self.gear_friction_nm >= 0.0 && self.gear_friction_nm.is_finite()) {
+            return bad(
+                "gear_friction_nm",
+                self.gear_friction_nm,
+                "must be >= 0 N·m",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.goal_drop_probability) {
+            return bad(
+                "goal_drop_probability",
+                self.goal_drop_probability,
+                "must be in [0, 1]",
+            );
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Joint {
+    parent: RigidBodyHandle,
+    child: RigidBodyHandle,
+    axis_local: Vec3,
+    goal_units: u16,
+    duty: f64,
+    angle: f64,
+    omega: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PendingSample {
+    sample: ServoSample,
+}
+
+/// Telemetry counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TelemetryCounters {
+    /// Polls attempted.
+    pub polled: u64,
+    /// Packets delivered.
+    pub delivered: u64,
+    /// Lost at random.
+    pub dropped: u64,
+    /// Lost in a gap.
+    pub in_gap: u64,
+}
+
+/// Running energy and motion statistics since the last [`Hexapod::reset_stats`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunStats {
+    /// Simulated time covered, s.
+    pub duration_s: f64,
+    /// ∫ bus current dt, A·s.
+    pub charge_as: f64,
+    /// Smallest body "up" z-component seen (1 upright, < 0 upside down).
+    pub min_up_z: f64,
+    /// Lowest body height seen, m.
+    pub min_body_z: f64,
+    /// Σ over legs of ∫ |joint torque| dt, per joint role (coxa, femur, tibia), N·m·s.
+    pub abs_torque_integral: [f64; 3],
+    /// Physics steps taken.
+    pub steps: u64,
+}
+
+/// The simulated PhantomX (or any description) on a terrain: a [`Plant`].
+pub struct Hexapod {
+    robot: RobotDescription,
+    config: SimConfig,
+    servo: ServoModel,
+    world: PhysicsWorld,
+    body: RigidBodyHandle,
+    tibiae: Vec<RigidBodyHandle>,
+    joints: Vec<Joint>,
+    foot_local: Vec3,
+    foot_radius: f64,
+    ground: Ground,
+    feet: Vec<FootContact>,
+    foot_results: Vec<crate::contact::ContactResult>,
+    time_s: f64,
+    step: u64,
+    rng_telemetry: Rng,
+    rng_goals: Rng,
+    next_poll_s: Vec<f64>,
+    pending: Vec<PendingSample>,
+    counters: TelemetryCounters,
+    next_gt_s: f64,
+    next_current_s: f64,
+    bus_current_a: f64,
+    stats: RunStats,
+}
+
+fn v3(a: [f64; 3]) -> Vec3 {
+    Vector::new(a[0], a[1], a[2])
+}
+
+fn a3(v: Vec3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn rod_inertia(mass: f64, length: f64, radius: f64) -> (f64, f64) {
+    // (about the long axis, about a transverse axis through the centre)
+    let long = 0.5 * mass * radius * radius;
+    let trans = mass * (length * length / 12.0 + radius * radius / 4.0);
+    (long, trans)
+}
+
+impl Hexapod {
+    /// Build the robot standing in its neutral stance on `terrain`, feet 1 mm above the ground.
+    pub fn new(
+        robot: &RobotDescription,
+        terrain: Terrain,
+        config: SimConfig,
+    ) -> Result<Self, SimError> {
+        config.validate()?;
+        let servo = ServoModel::new(&robot.servo, config.gear_friction_nm);
+        let ground = Ground::new(terrain, config.seed);
+        let geometry = robot.leg_geometry();
+        let t = &robot.leg_template;
+        let n_legs = robot.num_legs();
+
+        // Neutral joint angles and the body height that puts the lowest foot 1 mm up.
+        let mut q_neutral = Vec::with_capacity(n_legs);
+        let mut ground_max = f64::NEG_INFINITY;
+        for leg in 0..n_legs {
+            let p = robot.neutral_foot_in_body(leg);
+            let q = geometry
+                .inverse(robot.body_to_leg(leg, p))
+                .map_err(|e| SimError::Stance(e.to_string()))?;
+            q_neutral.push(q);
+            ground_max = ground_max.max(ground.height(p[0], p[1]));
+        }
+        let body_z0 = ground_max + robot.stance.foot_depth + 0.001;
+
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = config.dt_s;
+        world.integration_parameters.num_solver_iterations = config.solver_iterations;
+
+        let b = &robot.body;
+        let [hx, hy, hz] = b.half_extents;
+        let body_inertia = Vector::new(
+            b.mass * (hy * hy + hz * hz) / 3.0,
+            b.mass * (hx * hx + hz * hz) / 3.0,
+            b.mass * (hx * hx + hy * hy) / 3.0,
+        );
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, 0.0, body_z0))
+                .additional_mass_properties(MassProperties::new(Vector::ZERO, b.mass, body_inertia))
+                .can_sleep(false),
+        );
+
+        let link_radius = 0.012;
+        let (coxa_long, coxa_trans) = rod_inertia(t.coxa_mass, t.coxa_length, link_radius);
+        let (femur_long, femur_trans) = rod_inertia(t.femur_mass, t.femur_length, link_radius);
+        // Tibia: rod of tibia_length − foot_radius down from the knee, foot sphere at its end.
+        let rod_len = t.tibia_length - t.foot_radius;
+        let tib_m = t.tibia_mass + t.foot_mass;
+        let com_z = -(t.tibia_mass * 0.5 * rod_len + t.foot_mass * rod_len) / tib_m;
+        let (rod_long, rod_trans) = rod_inertia(t.tibia_mass, rod_len, 0.008);
+        let sphere = 0.4 * t.foot_mass * t.foot_radius * t.foot_radius;
+        let tib_trans = rod_trans
+            + t.tibia_mass * (com_z + 0.5 * rod_len).powi(2)
+            + sphere
+            + t.foot_mass * (com_z + rod_len).powi(2);
+        let tib_long = rod_long + sphere;
+
+        let mut tibiae = Vec::with_capacity(n_legs);
+        let mut joints = Vec::with_capacity(3 * n_legs);
+        let mut handles = Vec::new();
+        for (leg, mount) in robot.legs.iter().enumerate() {
+            let yaw = Quat::from_rotation_z(mount.mount_yaw);
+            let out = yaw * Vector::X; // leg direction at zero coxa angle, body-aligned frames
+            let pitch_axis = yaw * Vector::new(0.0, -1.0, 0.0);
+            let mount_b = v3(mount.mount_in_body);
+            let body_pos = Vector::new(0.0, 0.0, body_z0);
+            let coxa_origin = body_pos + mount_b;
+            let femur_origin = coxa_origin + out * t.coxa_length;
+            let tibia_origin = femur_origin + out * t.femur_length;
+
+            let coxa = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(coxa_origin)
+                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
+                        out * (0.5 * t.coxa_length),
+                        t.coxa_mass,
+                        Vector::new(coxa_long, coxa_trans, coxa_trans),
+                        yaw,
+                    ))
+                    .can_sleep(false),
+            );
+            let femur = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(femur_origin)
+                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
+                        out * (0.5 * t.femur_length),
+                        t.femur_mass,
+                        Vector::new(femur_long, femur_trans, femur_trans),
+                        yaw,
+                    ))
+                    .can_sleep(false),
+            );
+            let tibia = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(tibia_origin)
+                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
+                        Vector::new(0.0, 0.0, com_z),
+                        tib_m,
+                        Vector::new(tib_trans, tib_trans, tib_long),
+                        yaw,
+                    ))
+                    .can_sleep(false),
+            );
+            let specs = [
+                (body, coxa, Vector::Z, mount_b, JointRole::Coxa),
+                (
+                    coxa,
+                    femur,
+                    pitch_axis,
+                    out * t.coxa_length,
+                    JointRole::Femur,
+                ),
+                (
+                    femur,
+                    tibia,
+                    pitch_axis,
+                    out * t.femur_length,
+                    JointRole::Tibia,
+                ),
+            ];
+            for (j, (parent, child, axis, anchor1, _role)) in specs.into_iter().enumerate() {
+                let joint = RevoluteJointBuilder::new(axis)
+                    .local_anchor1(anchor1)
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false);
+                let h = world
+                    .insert_multibody_joint(parent, child, joint)
+                    .ok_or_else(|| SimError::Stance("multibody joint refused".into()))?;
+                handles.push(h);
+                joints.push(Joint {
+                    parent,
+                    child,
+                    axis_local: axis,
+                    goal_units: servo.angle_to_units(q_neutral[leg][j]),
+                    duty: 0.0,
+                    angle: q_neutral[leg][j],
+                    omega: 0.0,
+                });
+            }
+            tibiae.push(tibia);
+        }
+
+        // Joint-space servo properties and the initial angles, on the assembled multibody.
+        let damping = servo.back_emf_damping() + t.joint_damping;
+        if let Some((mb, _)) = handles.first().and_then(|h| world.multibody_joints.get(*h)) {
+            let ndofs = mb.ndofs();
+            let mut disp = vec![0.0; ndofs];
+            let mut dof_ids = Vec::with_capacity(handles.len());
+            for h in &handles {
+                if let Some(link) = world
+                    .multibody_joints
+                    .get(*h)
+                    .and_then(|(mb, link_id)| mb.link(link_id))
+                {
+                    dof_ids.push(link.assembly_id());
+                }
+            }
+            if dof_ids.len() != handles.len() {
+                return Err(SimError::Stance("multibody links not found".into()));
+            }
+            for (k, id) in dof_ids.iter().enumerate() {
+                disp[*id] = q_neutral[k / 3][k % 3];
+            }
+            if let Some((mb, _)) = world.multibody_joints.get_mut(handles[0]) {
+                for id in &dof_ids {
+                    mb.armature_mut()[*id] = servo.armature;
+                    mb.damping_mut()[*id] = damping;
+                    mb.frictions_mut()[*id] = servo.gear_friction;
+                }
+                mb.apply_displacements(&disp);
+                mb.forward_kinematics(&world.bodies, true);
+                mb.update_rigid_bodies(&mut world.bodies, false);
+            }
+        }
+
+        let n_servos = joints.len();
+        let period = 1.0 / config.telemetry.rate_hz;
+        let next_poll_s = (0..n_servos)
+            .map(|i| period * i as f64 / n_servos as f64)
+            .collect();
+        let mut sim = Hexapod {
+            robot: robot.clone(),
+            config,
+            servo,
+            world,
+            body,
+            tibiae,
+            joints,
+            foot_local: Vector::new(0.0, 0.0, -rod_len),
+            foot_radius: t.foot_radius,
+            ground,
+            feet: vec![FootContact::default(); n_legs],
+            foot_results: vec![Default::default(); n_legs],
+            time_s: 0.0,
+            step: 0,
+            rng_telemetry: Rng::new(config.seed, 1),
+            rng_goals: Rng::new(config.seed, 2),
+            next_poll_s,
+            pending: Vec::new(),
+            counters: TelemetryCounters::default(),
+            next_gt_s: 0.0,
+            next_current_s: 0.0,
+            bus_current_a: 0.0,
+            stats: RunStats::default(),
+        };
+        sim.read_joints();
+        sim.reset_stats();
+        Ok(sim)
+    }
+
+    /// The robot description.
+    pub fn robot(&self) -> &RobotDescription {
+        &self.robot
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The ground (terrain, relief, footprints).
+    pub fn ground(&self) -> &Ground {
+        &self.ground
+    }
+
+    /// The servo model.
+    pub fn servo_model(&self) -> &ServoModel {
+        &self.servo
+    }
+
+    /// Telemetry counters since the start.
+    pub fn telemetry_counters(&self) -> TelemetryCounters {
+        self.counters
+    }
+
+    /// Statistics since the last reset.
+    pub fn stats(&self) -> RunStats {
+        self.stats
+    }
+
+    /// Restart the statistics (e.g. after settling).
+    pub fn reset_stats(&mut self) {
+        let z = self.body_position_in_world()[2];
+        self.stats = RunStats {
+            min_up_z: 1.0,
+            min_body_z: z,
+            ..RunStats::default()
+        };
+    }
+
+    /// Body origin in the world frame, m.
+    pub fn body_position_in_world(&self) -> [f64; 3] {
+        a3(self.world.bodies[self.body].translation())
+    }
+
+    /// Body heading (yaw about world z), rad.
+    pub fn body_yaw(&self) -> f64 {
+        let r = self.world.bodies[self.body].rotation();
+        let fwd = *r * Vector::X;
+        fwd.y.atan2(fwd.x)
+    }
+
+    /// Current joint angles per leg, rad (true, unquantised).
+    pub fn joint_angles(&self) -> Vec<[f64; 3]> {
+        self.joints
+            .chunks(3)
+            .map(|c| [c[0].angle, c[1].angle, c[2].angle])
+            .collect()
+    }
+
+    /// Current servo output torques per leg (explicit drive minus back-EMF), N·m.
+    pub fn joint_torques(&self) -> Vec<[f64; 3]> {
+        self.joints
+            .chunks(3)
+            .map(|c| {
+                let tq = |j: &Joint| self.servo.torque(j.duty, j.omega);
+                [tq(&c[0]), tq(&c[1]), tq(&c[2])]
+            })
+            .collect()
+    }
+
+    /// Current bus current, A.
+    pub fn bus_current_a(&self) -> f64 {
+        self.bus_current_a
+    }
+
+    /// Foot tip positions in the world, m.
+    pub fn foot_positions_in_world(&self) -> Vec<[f64; 3]> {
+        self.tibiae
+            .iter()
+            .map(|h| {
+                let rb = &self.world.bodies[*h];
+                let c = rb.position().transform_point(self.foot_local);
+                [c.x, c.y, c.z - self.foot_radius]
+            })
+            .collect()
+    }
+
+    fn read_joints(&mut self) {
+        for j in &mut self.joints {
+            let p = &self.world.bodies[j.parent];
+            let c = &self.world.bodies[j.child];
+            let rel = p.rotation().inverse() * *c.rotation();
+            let s = Vector::new(rel.x, rel.y, rel.z).dot(j.axis_local);
+            let mut angle = 2.0 * s.atan2(rel.w);
+            if angle > core::f64::consts::PI {
+                angle -= core::f64::consts::TAU;
+            } else if angle <= -core::f64::consts::PI {
+                angle += core::f64::consts::TAU;
+            }
+            let axis_w = *p.rotation() * j.axis_local;
+            j.angle = angle;
+            j.omega = (c.angvel() - p.angvel()).dot(axis_w);
+        }
+    }
+
+    /// One physics step.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let dt = self.config.dt_s;
+        self.read_joints();
+        for rb in self.world.bodies.iter_mut() {
+            rb.1.reset_forces(false);
+            rb.1.reset_torques(false);
+        }
+        // Servos.
+        let mut current = self.config.electrical.electronics_current_a;
+        for k in 0..self.joints.len() {
+            let j = self.joints[k];
+            let duty = self.servo.duty(j.goal_units, j.angle);
+            self.joints[k].duty = duty;
+            current += self.servo.supply_current(duty, j.omega);
+            let tau = self.servo.stall_torque * duty;
+            let axis_w = *self.world.bodies[j.parent].rotation() * j.axis_local;
+            self.world.bodies[j.child].add_torque(axis_w * tau, false);
+            self.world.bodies[j.parent].add_torque(axis_w * -tau, false);
+            let role = k % 3;
+            self.stats.abs_torque_integral[role] += self.servo.torque(duty, j.omega).abs() * dt;
+        }
+        self.bus_current_a = current;
+        // Feet.
+        for leg in 0..self.tibiae.len() {
+            let h = self.tibiae[leg];
+            let (centre, vel) = {
+                let rb = &self.world.bodies[h];
+                let c = rb.position().transform_point(self.foot_local);
+                let tip = c - Vector::new(0.0, 0.0, self.foot_radius);
+                (c, rb.velocity_at_point(tip))
+            };
+            let r = self.ground.foot_force(
+                &mut self.feet[leg],
+                a3(centre),
+                self.foot_radius,
+                a3(vel),
+                dt,
+                self.time_s,
+            );
+            self.foot_results[leg] = r;
+            let f = v3(r.force_in_world);
+            if f.length_squared() > 0.0 {
+                self.world.bodies[h].add_force_at_point(f, v3(r.tip_in_world), false);
+            }
+        }
+        self.world.step();
+        self.time_s += dt;
+        self.step += 1;
+        self.read_joints();
+
+        let body = &self.world.bodies[self.body];
+        let pos = body.translation();
+        if !(pos.is_finite() && body.linvel().is_finite()) {
+            return Err(SimError::Diverged {
+                time_s: self.time_s,
+            });
+        }
+        let up = *body.rotation() * Vector::Z;
+        self.stats.min_up_z = self.stats.min_up_z.min(up.z);
+        self.stats.min_body_z = self.stats.min_body_z.min(pos.z);
+        self.stats.duration_s += dt;
+        self.stats.charge_as += self.bus_current_a * dt;
+        self.stats.steps += 1;
+        Ok(())
+    }
+
+    fn in_gap(&self, t: f64) -> bool {
+        let c = &self.config.telemetry;
+        c.gap_period_s > 0.0
+            && c.gap_duration_s > 0.0
+            && t.rem_euclid(c.gap_period_s) < c.gap_duration_s
+    }
+
+    fn poll(&mut self) {
+        let period = 1.0 / self.config.telemetry.rate_hz;
+        for k in 0..self.joints.len() {
+            while self.next_poll_s[k] <= self.time_s {
+                let t_poll = self.next_poll_s[k];
+                let jitter = self.config.telemetry.jitter_s;
+                let dj = if jitter > 0.0 {
+                    (self.rng_telemetry.normal() * jitter).clamp(-0.4 * period, 0.4 * period)
+                } else {
+                    0.0
+                };
+                self.next_poll_s[k] = t_poll + period + dj;
+                self.counters.polled += 1;
+                let lost = self.config.telemetry.drop_probability > 0.0
+                    && self
+                        .rng_telemetry
+                        .chance(self.config.telemetry.drop_probability);
+                if self.in_gap(t_poll) {
+                    self.counters.in_gap += 1;
+                    continue;
+                }
+                if lost {
+                    self.counters.dropped += 1;
+                    continue;
+                }
+                let j = self.joints[k];
+                let load_reg = self.servo.present_load_register(j.duty);
+                let pos_units = self.servo.angle_to_units(j.angle);
+                let sample = ServoSample {
+                    time_s: t_poll + self.config.telemetry.latency_s,
+                    leg: (k / 3) as u8,
+                    joint: JointRole::ALL[k % 3],
+                    load_nm: self.servo.load_register_to_nm(load_reg),
+                    position_rad: self.servo.units_to_angle(pos_units),
+                };
+                self.pending.push(PendingSample { sample });
+            }
+        }
+    }
+
+    fn ground_truth(&self) -> GroundTruthSample {
+        let body = &self.world.bodies[self.body];
+        let r = body.rotation();
+        let feet = self
+            .feet
+            .iter()
+            .zip(&self.foot_results)
+            .map(|(s, c)| FootTruth {
+                position_in_world_m: c.tip_in_world,
+                in_contact: s.in_contact,
+                normal_force_n: c.normal_force,
+                slip_speed_mps: c.slip_speed,
+                slip_distance_m: s.slip_distance_m,
+                sinkage_m: c.sinkage,
+            })
+            .collect();
+        GroundTruthSample {
+            time_s: self.time_s,
+            body_position_in_world_m: a3(body.translation()),
+            world_from_body_quat: [r.w, r.x, r.y, r.z],
+            body_yaw_rad: self.body_yaw(),
+            body_velocity_in_world_mps: a3(body.linvel()),
+            body_angular_velocity_in_world_radps: a3(body.angvel()),
+            feet,
+            bus_current_a: self.bus_current_a,
+        }
+    }
+}
+
+impl Plant for Hexapod {
+    type Error = SimError;
+
+    fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    fn send_goals(&mut self, goals: &JointGoals) -> Result<(), SimError> {
+        if goals.positions_rad.len() != self.tibiae.len() {
+            return Err(SimError::GoalShape {
+                got: goals.positions_rad.len(),
+                expected: self.tibiae.len(),
+            });
+        }
+        if self.config.goal_drop_probability > 0.0
+            && self.rng_goals.chance(self.config.goal_drop_probability)
+        {
+            return Ok(());
+        }
+        for (leg, q) in goals.positions_rad.iter().enumerate() {
+            for (j, angle) in q.iter().enumerate() {
+                self.joints[3 * leg + j].goal_units = self.servo.angle_to_units(*angle);
+            }
+        }
+        Ok(())
+    }
+
+    fn receive(&mut self, until_s: f64, telemetry: &mut Telemetry) -> Result<(), SimError> {
+        // Step until the clock reaches `until_s` (to within half a step).
+        while self.time_s + 0.5 * self.config.dt_s < until_s {
+            self.step()?;
+            self.poll();
+            if self.time_s + 1e-12 >= self.next_gt_s {
+                self.next_gt_s += self.config.ground_truth_period_s;
+                telemetry.ground_truth.push(self.ground_truth());
+            }
+            if self.time_s + 1e-12 >= self.next_current_s {
+                self.next_current_s += self.config.current_period_s;
+                telemetry.bus_current.push(CurrentSample {
+                    time_s: self.time_s,
+                    bus_current_a: (self.bus_current_a * 1000.0).round() / 1000.0,
+                });
+            }
+        }
+        // Deliver what has arrived, in arrival order.
+        let now = self.time_s;
+        let mut arrived: Vec<ServoSample> = Vec::new();
+        self.pending.retain(|p| {
+            if p.sample.time_s <= now + 1e-12 {
+                arrived.push(p.sample);
+                false
+            } else {
+                true
+            }
+        });
+        arrived.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        self.counters.delivered += arrived.len() as u64;
+        telemetry.servo.extend(arrived);
+        Ok(())
+    }
+}

@@ -1,0 +1,206 @@
+//! Issue 3: terrains, the simulated plant's mechanics, telemetry and determinism.
+
+use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
+use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive};
+use terrastride_gait::robot::RobotDescription;
+use terrastride_sim::error::TerrainError;
+use terrastride_sim::hexapod::{Hexapod, SimConfig, TelemetryConfig};
+use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
+
+fn params() -> GaitParams {
+    GaitParams {
+        leg_height_m: 0.03,
+        stride_m: 0.12,
+        frequency_hz: 1.0,
+    }
+}
+
+#[test]
+fn issue3_builtin_terrains_load() {
+    for name in BUILTIN_NAMES {
+        let t = Terrain::builtin(name).unwrap();
+        assert_eq!(t.name, name);
+        assert_eq!(t.patches.len(), 1);
+    }
+    assert!(matches!(
+        Terrain::builtin("lava"),
+        Err(TerrainError::UnknownBuiltin { .. })
+    ));
+}
+
+#[test]
+fn issue3_terrain_errors_name_file_and_field() {
+    let text = include_str!("../src/terrains/mulch.toml");
+    let bad = text.replace("kinetic = 0.6", "kinetic = 1.6");
+    match Terrain::from_toml_str(&bad, "my.toml") {
+        Err(TerrainError::Invalid { origin, field, .. }) => {
+            assert_eq!(origin, "my.toml");
+            assert_eq!(field, "friction.kinetic");
+        }
+        other => panic!("{other:?}"),
+    }
+    let unknown = text.replace("[layer]", "[layer]\ncolour = 3");
+    let e = Terrain::from_toml_str(&unknown, "u.toml").unwrap_err();
+    assert!(
+        e.to_string().contains("u.toml") && e.to_string().contains("colour"),
+        "{e}"
+    );
+    let missing = "name = \"x\"\n[friction]\nstatic = 1\nkinetic = 1\nstiffness = 1\ndamping = 1\nslip_velocity = 1\n";
+    match Terrain::from_toml_str(missing, "m.toml") {
+        Err(TerrainError::Missing { field, .. }) => assert_eq!(field, "ground"),
+        other => panic!("{other:?}"),
+    }
+    let e = Terrain::from_file(std::path::Path::new("/nonexistent/t.toml")).unwrap_err();
+    assert!(matches!(e, TerrainError::Io { .. }));
+}
+
+#[test]
+fn issue3_course_is_a_terrain() {
+    let course = r#"
+        name = "course"
+        [[patches]]
+        start_x = 0.0
+        builtin = "concrete"
+        [[patches]]
+        start_x = 1.0
+        builtin = "mulch"
+    "#;
+    let t = Terrain::from_toml_str(course, "course.toml").unwrap();
+    assert_eq!(t.patches.len(), 2);
+    assert!(t.surface_at(-5.0).layer.is_none());
+    assert!(t.surface_at(1.5).layer.is_some());
+}
+
+#[test]
+fn issue3_initial_stance_matches_kinematics() {
+    let robot = RobotDescription::phantomx();
+    let sim = Hexapod::new(
+        &robot,
+        Terrain::builtin("concrete").unwrap(),
+        SimConfig::default(),
+    )
+    .unwrap();
+    let body = sim.body_position_in_world();
+    let feet = sim.foot_positions_in_world();
+    // The kinematic foot tip is the end of the tibia; the simulated tip is the lowest point of
+    // the foot sphere, which differs by r·sin(tibia tilt) ≈ 0.1 mm sideways at this stance.
+    for (leg, foot) in feet.iter().enumerate() {
+        let expect = robot.neutral_foot_in_body(leg);
+        for k in 0..3 {
+            let e = expect[k] + body[k];
+            assert!(
+                (foot[k] - e).abs() < 2e-4,
+                "leg {leg} axis {k}: {foot:?} vs {expect:?}"
+            );
+        }
+    }
+    // Joint angles read back from the bodies equal the IK of the stance.
+    let g = robot.leg_geometry();
+    for (leg, q) in sim.joint_angles().iter().enumerate() {
+        let qi = g
+            .inverse(robot.body_to_leg(leg, robot.neutral_foot_in_body(leg)))
+            .unwrap();
+        for k in 0..3 {
+            assert!((q[k] - qi[k]).abs() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn issue3_stands_and_holds_height() {
+    let robot = RobotDescription::phantomx();
+    let mut sim = Hexapod::new(
+        &robot,
+        Terrain::builtin("concrete").unwrap(),
+        SimConfig::default(),
+    )
+    .unwrap();
+    let cpg = TripodCpg::new(&robot, params(), GaitBounds::for_robot(&robot)).unwrap();
+    sim.send_goals(&JointGoals {
+        time_s: 0.0,
+        positions_rad: cpg.joint_goals().unwrap(),
+    })
+    .unwrap();
+    let z0 = sim.body_position_in_world()[2];
+    let mut t = Telemetry::default();
+    sim.receive(1.0, &mut t).unwrap();
+    let z = sim.body_position_in_world()[2];
+    // Sags by the servo compliance under its weight (a few mm), no more.
+    assert!(z < z0 && z0 - z < 0.006, "z0 {z0} z {z}");
+    assert!(sim.stats().min_up_z > 0.999);
+    // Standing draw: idle currents plus holding torque, well under the walking figure.
+    let i = sim.bus_current_a();
+    assert!(i > 0.3 + 18.0 * 0.05 && i < 3.0, "{i}");
+}
+
+fn short_walk(seed: u64, telemetry: TelemetryConfig) -> (Telemetry, [f64; 3], Vec<[f64; 3]>) {
+    let robot = RobotDescription::phantomx();
+    let cfg = SimConfig {
+        seed,
+        telemetry,
+        ..SimConfig::default()
+    };
+    let mut sim = Hexapod::new(&robot, Terrain::builtin("grass").unwrap(), cfg).unwrap();
+    let mut cpg = TripodCpg::new(&robot, params(), GaitBounds::for_robot(&robot)).unwrap();
+    let mut all = Telemetry::default();
+    drive(&mut sim, &mut cpg, 0.01, 1.0, |_, t| {
+        all.servo.extend_from_slice(&t.servo);
+        all.bus_current.extend_from_slice(&t.bus_current);
+        all.ground_truth.extend_from_slice(&t.ground_truth);
+    })
+    .unwrap();
+    (all, sim.body_position_in_world(), sim.joint_angles())
+}
+
+#[test]
+fn issue3_same_seed_bit_identical_run() {
+    let (a, pa, qa) = short_walk(7, TelemetryConfig::paper());
+    let (b, pb, qb) = short_walk(7, TelemetryConfig::paper());
+    assert_eq!(a, b, "telemetry must be bit-identical");
+    assert_eq!(pa.map(f64::to_bits), pb.map(f64::to_bits));
+    assert_eq!(qa, qb);
+    let (c, _, _) = short_walk(8, TelemetryConfig::paper());
+    assert_ne!(a.servo, c.servo, "another seed gives other drops / relief");
+}
+
+#[test]
+fn issue3_telemetry_rate_drops_gaps_quantisation() {
+    let cfg = TelemetryConfig {
+        rate_hz: 25.0,
+        drop_probability: 0.3,
+        gap_period_s: 0.5,
+        gap_duration_s: 0.1,
+        jitter_s: 0.002,
+        latency_s: 0.0015,
+    };
+    let (t, _, _) = short_walk(3, cfg);
+    // 18 servos × 25 Hz × 1 s, minus 20 % in gaps, minus 30 % of the rest.
+    let expected = 18.0 * 25.0 * 0.8 * 0.7;
+    let n = t.servo.len() as f64;
+    assert!((n - expected).abs() < 0.15 * expected, "{n} vs {expected}");
+    // No sample in a gap; arrival times increase; loads on the 10-bit grid; positions on
+    // the 1024-unit grid.
+    let lsb = 1.5 / 1023.0;
+    let unit = RobotDescription::phantomx().servo.rad_per_unit();
+    for w in t.servo.windows(2) {
+        assert!(w[1].time_s >= w[0].time_s);
+    }
+    for s in &t.servo {
+        let poll = s.time_s - cfg.latency_s;
+        assert!(
+            poll.rem_euclid(0.5) >= 0.1 - 1e-9,
+            "sample in a gap at {poll}"
+        );
+        let k = s.load_nm / lsb;
+        assert!((k - k.round()).abs() < 1e-6 && s.load_nm.abs() <= 1.5 + 1e-12);
+        let u = s.position_rad / unit;
+        assert!((u - u.round()).abs() < 1e-6);
+    }
+    // Lossless telemetry delivers exactly rate × servos (± one poll per servo at the edges).
+    let (t, _, _) = short_walk(3, TelemetryConfig::lossless(200.0));
+    let n = t.servo.len() as i64;
+    assert!((n - 18 * 200).abs() <= 18, "{n}");
+    // Ground truth and the current sensor at 100 Hz.
+    assert!((t.ground_truth.len() as i64 - 100).abs() <= 1);
+    assert!((t.bus_current.len() as i64 - 100).abs() <= 1);
+}

@@ -1,0 +1,235 @@
+//! Issue 3, "What it must show": walks on the simulated terrains.
+//!
+//! Walks are as short as each assertion allows (the concrete walk is the issue's 20 s).
+//! Heavier sweeps (more seeds, longer walks) are behind the `heavy-tests` feature.
+
+use terrastride_gait::cpg::GaitParams;
+use terrastride_sim::hexapod::TelemetryConfig;
+use terrastride_sim::terrain::Terrain;
+use terrastride_sim::walk::{WalkReport, WalkSpec, run};
+
+fn gait(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
+    GaitParams {
+        leg_height_m: lh_mm * 1e-3,
+        stride_m: sl_mm * 1e-3,
+        frequency_hz: f,
+    }
+}
+
+fn walk(terrain: &str, p: GaitParams, duration_s: f64, seed: u64) -> WalkReport {
+    let spec = WalkSpec::new(Terrain::builtin(terrain).unwrap(), p, duration_s, seed);
+    run(&spec, |_| {}).unwrap()
+}
+
+#[cfg(not(feature = "heavy-tests"))]
+const SEEDS: [u64; 3] = [1, 2, 3];
+#[cfg(feature = "heavy-tests")]
+const SEEDS: [u64; 6] = [1, 2, 3, 4, 5, 6];
+
+#[cfg(not(feature = "heavy-tests"))]
+const SHORT_S: f64 = 6.0;
+#[cfg(feature = "heavy-tests")]
+const SHORT_S: f64 = 15.0;
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let v: Vec<f64> = v.collect();
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn issue3_concrete_walk_upright() {
+    let r = walk("concrete", gait(30.0, 120.0, 1.0), 20.0, 0);
+    eprintln!(
+        "concrete 20 s: {:.3} m of {:.3} m no-slip, heading {:+.2}°, {:.3} A, RTF {:.1}",
+        r.distance_m,
+        r.no_slip_distance_m,
+        r.heading_drift_deg,
+        r.mean_bus_current_a,
+        r.real_time_factor
+    );
+    assert!(r.upright, "min up-z {}", r.min_up_z);
+    assert!(
+        r.distance_m >= 0.85 * r.no_slip_distance_m,
+        "{} m < 85 % of {} m",
+        r.distance_m,
+        r.no_slip_distance_m
+    );
+    assert!(r.heading_drift_deg.abs() < 10.0, "{}°", r.heading_drift_deg);
+    assert_eq!(
+        r.cycles.len(),
+        18,
+        "cycles 1..=18 of 20 are complete and reported"
+    );
+}
+
+#[test]
+fn issue3_terrain_orderings_over_seeds() {
+    let p = gait(30.0, 120.0, 1.0);
+    let terrains = ["concrete", "carpet", "grass", "mulch"];
+    let mut by: Vec<Vec<WalkReport>> = Vec::new();
+    for t in terrains {
+        by.push(SEEDS.iter().map(|s| walk(t, p, SHORT_S, *s)).collect());
+    }
+    let res = |i: usize| mean(by[i].iter().map(|r| r.means.resistance.unwrap()));
+    let slip = |i: usize| mean(by[i].iter().map(|r| r.means.slippage.unwrap()));
+    let sink = |i: usize| mean(by[i].iter().map(|r| r.means.sinkage.unwrap()));
+    let slip_truth = |i: usize| mean(by[i].iter().map(|r| r.feet.mean_slip_speed_mps));
+    let sink_truth = |i: usize| mean(by[i].iter().map(|r| r.feet.mean_sinkage_m));
+    for (i, t) in terrains.iter().enumerate() {
+        eprintln!(
+            "{t:>9}: resistance {:.4} slippage {:.4} sinkage {:.4} | truth slip {:.4} m/s sinkage {:.2} mm | {:.3} m, {:.3} A",
+            res(i),
+            slip(i),
+            sink(i),
+            slip_truth(i),
+            sink_truth(i) * 1e3,
+            mean(by[i].iter().map(|r| r.distance_m)),
+            mean(by[i].iter().map(|r| r.mean_bus_current_a)),
+        );
+    }
+    assert!(
+        res(0) < res(1) && res(1) < res(3),
+        "resistance concrete < carpet < mulch"
+    );
+    assert!(
+        slip(2) > slip(0),
+        "grass slips more than concrete (characteristic)"
+    );
+    assert!(
+        slip_truth(2) > slip_truth(0),
+        "grass slips more than concrete (truth)"
+    );
+    assert!(
+        sink(3) > sink(0),
+        "sinkage mulch > concrete (characteristic)"
+    );
+    assert!(
+        sink_truth(3) > sink_truth(0),
+        "sinkage mulch > concrete (truth)"
+    );
+    // The orderings hold seed by seed, not only on average.
+    for k in 0..SEEDS.len() {
+        let r = |i: usize| by[i][k].means.resistance.unwrap();
+        assert!(
+            r(0) < r(1) && r(1) < r(3),
+            "seed {}: resistance order",
+            SEEDS[k]
+        );
+    }
+}
+
+#[test]
+fn issue3_longer_stride_raises_resistance() {
+    for t in ["concrete", "mulch"] {
+        let short = mean(SEEDS.iter().map(|s| {
+            walk(t, gait(30.0, 60.0, 1.0), SHORT_S, *s)
+                .means
+                .resistance
+                .unwrap()
+        }));
+        let long = mean(SEEDS.iter().map(|s| {
+            walk(t, gait(30.0, 180.0, 1.0), SHORT_S, *s)
+                .means
+                .resistance
+                .unwrap()
+        }));
+        eprintln!("{t}: resistance S_L 60 mm {short:.4}, 180 mm {long:.4}");
+        assert!(long > short, "{t}: {long} <= {short}");
+    }
+}
+
+#[test]
+fn issue3_leg_height_lowers_then_raises_resistance_on_grass_and_mulch() {
+    for t in ["grass", "mulch"] {
+        let r: Vec<f64> = [20.0, 35.0, 50.0]
+            .iter()
+            .map(|lh| {
+                mean(SEEDS.iter().map(|s| {
+                    walk(t, gait(*lh, 120.0, 1.0), SHORT_S, *s)
+                        .means
+                        .resistance
+                        .unwrap()
+                }))
+            })
+            .collect();
+        eprintln!("{t}: resistance at L_H 20/35/50 mm: {r:?}");
+        assert!(
+            r[1] < r[0],
+            "{t}: raising L_H from 20 to 35 mm lowers resistance"
+        );
+        assert!(
+            r[2] > r[1],
+            "{t}: raising L_H from 35 to 50 mm raises it again"
+        );
+    }
+}
+
+#[test]
+fn issue3_leg_height_changes_current_far_less_than_speed() {
+    let t = "concrete";
+    let i = |p: GaitParams| walk(t, p, SHORT_S, 1).mean_bus_current_a;
+    let low = i(gait(20.0, 120.0, 1.0));
+    let high = i(gait(40.0, 120.0, 1.0));
+    let slow = i(gait(30.0, 60.0, 1.0));
+    let fast = i(gait(30.0, 180.0, 1.0));
+    eprintln!("current: L_H 20 {low:.3} A, 40 {high:.3} A; S_L 60 {slow:.3} A, 180 {fast:.3} A");
+    let d_height = (high - low).abs();
+    let d_speed = (fast - slow).abs();
+    assert!(
+        d_height < 0.5 * d_speed,
+        "ΔI(L_H) {d_height} vs ΔI(speed) {d_speed}"
+    );
+}
+
+#[test]
+fn issue3_lossy_telemetry_characteristics_match_lossless() {
+    let p = gait(30.0, 120.0, 1.0);
+    let mk = |tele: TelemetryConfig| {
+        let mut spec = WalkSpec::new(Terrain::builtin("mulch").unwrap(), p, 12.0, 5);
+        spec.sim.telemetry = tele;
+        run(&spec, |_| {}).unwrap()
+    };
+    let lossy = mk(TelemetryConfig {
+        rate_hz: 20.0,
+        drop_probability: 0.3,
+        ..TelemetryConfig::paper()
+    });
+    let lossless = mk(TelemetryConfig::lossless(200.0));
+    // Same seed, same physics: the telemetry does not act on the robot.
+    assert_eq!(lossy.distance_m.to_bits(), lossless.distance_m.to_bits());
+    assert!(lossy.cycles.len() >= 10);
+    let mut inside = 0;
+    let mut total = 0;
+    for name in ["slippage", "sinkage", "resistance"] {
+        let pick = |c: &terrastride_core::binner::CycleCharacteristics| match name {
+            "slippage" => c.robot.slippage,
+            "sinkage" => c.robot.sinkage,
+            _ => c.robot.resistance,
+        };
+        let (mut a, mut b) = (0.0, 0.0);
+        for (x, y) in lossy.cycles.iter().zip(&lossless.cycles).take(10) {
+            let (ex, ey) = (pick(x).unwrap(), pick(y).unwrap());
+            a += ex.value;
+            b += ey.value;
+            total += 1;
+            if ex.covers(ey.value) {
+                inside += 1;
+            }
+        }
+        let rel = (a - b).abs() / b.abs();
+        eprintln!(
+            "{name}: 10-cycle mean lossy {:.4} lossless {:.4} ({:.1} %)",
+            a / 10.0,
+            b / 10.0,
+            rel * 100.0
+        );
+        assert!(rel < 0.10, "{name}: {rel}");
+    }
+    eprintln!("lossless inside the lossy 95 % interval: {inside}/{total}");
+    assert!(inside as f64 >= 0.9 * total as f64, "{inside}/{total}");
+    assert!(
+        (lossy.telemetry_rate_hz - 20.0 * 0.7 * 0.95).abs() < 1.5,
+        "{}",
+        lossy.telemetry_rate_hz
+    );
+}
