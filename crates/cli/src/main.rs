@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod fit;
 mod scan;
 mod walk;
 
@@ -21,6 +22,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Fit the power-law terrain models to characterisation data and solve the gait problem.
+    Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
     Scan(scan::ScanArgs),
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
@@ -31,6 +34,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Fit(args) => fit::run(&args),
         Command::Scan(args) => scan::run(&args),
         Command::Walk(args) => walk::run(&args),
     };

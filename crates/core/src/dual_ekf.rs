@@ -1,1 +1,991 @@
-//! (Being written.)
+//! The Dual Extended Kalman Filter of the paper (§3.3, Fig. 4), made to work (DESIGN.md §3.4).
+//!
+//! Two coupled filters run once per gait cycle `k`:
+//!
+//! 1. **Model-parameter EKFs**, one per characteristic (and one for the measured cost of
+//!    transport when the objective needs it). State θ (Eq. 1 parameters), random-walk
+//!    prediction `P_θ ← P_θ + Q_θ` with `Q_θ = (q · prior sd)²`. The measurement `z_k` is the
+//!    characteristic measured at the gait parameters `P_k` actually walked. A single scalar
+//!    cannot identify five parameters, so the state update is the MAP (iterated-EKF) solution
+//!    over a sliding window of the last `W` observations:
+//!
+//!    ```text
+//!    θ_k = argmin_θ  Σ_j ((z_j − C(P_j; θ)) / σ_j)²  +  ‖L⁻¹ (θ − θ_k|k−1)‖²,   L Lᵀ = P_θ
+//!    ```
+//!
+//!    solved by the bounded trust-region-reflective solver from two starts, a
+//!    variable-projection grid start and the predicted θ ([`crate::fit::fit_multistart`]). The
+//!    covariance is then updated with the newest observation's Jacobian `H = ∂C/∂θ` (complex
+//!    step, at the new θ) and a Cholesky-based gain ([`crate::ekf`]).
+//! 2. **The gait-parameter EKF.** With the current models, `P* = argmin Σ_k w_k C_k(P)` inside
+//!    the bounds ([`crate::gait_opt::solve_gait`]). In the paper's form
+//!    ([`GaitCorrection::ModelPrediction`]) the corrective term is `y = C(P*) − C(P)` with
+//!    `C(P)` the models' prediction at the nominal `P`, `H = ∂C/∂P` (complex step), and the
+//!    update `P ← P + K y` is a damped Gauss–Newton step toward `P*`. In the direct form
+//!    ([`GaitCorrection::Direct`]) `y = P* − P`, `H = I`. Either way `P` is then projected
+//!    onto the bounds and sent to the CPG.
+//!
+//! What makes it converge (DESIGN.md §3.4 — the paper's scheme taken literally locks into a
+//! wrong basin within a few cycles):
+//! - the multi-start by variable projection (fix 1),
+//! - process noise `Q_θ = (0.1 · prior sd)²` so the model can move (fix 2),
+//! - a dither on the walked gait that never dies out: `d = max(0.1 · 0.93^k, 0.03) · range`,
+//!   with signs cycling `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general), reflected where
+//!   `P + d` would leave the bounds (fix 3),
+//! - `P*` by a coarse grid and a bounded local refinement (fix 4),
+//! - convergence judged on the nominal `P`, dither excluded: `|ΔP_i| < 0.5 % · range_i` for 3
+//!   cycles (fix 5).
+//!
+//! Objectives: [`Objective::Torque`] is the paper's weighted sum of the three characteristics.
+//! [`Objective::Cot`] is ours: the measured cost of transport of each cycle is modelled too.
+//! A single power law is monotone in each gait parameter, so on its own it can only place the
+//! optimum in a corner of the bounds; the cost-of-transport model is therefore the
+//! non-negative combination `β_0 + Σ_k β_k Ĉ_k(P)` of the three characteristic models and a
+//! power-law model of the cost of transport itself, with β fitted over the same window
+//! (non-negative least squares). It reduces to the plain power law when that fits best.
+//!
+//! Robustness: a non-finite or non-positive measurement is rejected and reported; a failed
+//! fit or factorisation resets the affected covariance to its prior and is reported as a
+//! [`FilterEvent`]; the gait parameters are finite and inside their bounds after every call,
+//! whatever the input.
+//!
+//! ```
+//! use terrastride_core::characteristics::PerCharacteristic;
+//! use terrastride_core::dual_ekf::{CycleObservation, DualEkf, DualEkfConfig, Measurement, Objective};
+//! use terrastride_core::model::{ModelForm, PowerLawModel};
+//! let cfg = DualEkfConfig::new(
+//!     vec![20.0, 20.0], vec![50.0, 240.0],
+//!     Objective::Torque { weights: PerCharacteristic { slippage: 2.0, sinkage: 3.0, resistance: 1.0 } },
+//! ).unwrap();
+//! let mut filter = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
+//! let direct = PowerLawModel::new(ModelForm::Direct, 2);
+//! let inverse = PowerLawModel::new(ModelForm::Inverse, 2);
+//! let mut walked = filter.command_mm().to_vec();
+//! for _ in 0..20 {
+//!     let m = |v: f64| Some(Measurement { value: v, sigma: None });
+//!     let obs = CycleObservation {
+//!         walked_mm: &walked,
+//!         characteristics: PerCharacteristic {
+//!             slippage: m(inverse.value(&[0.05, 0.8, 0.02, 0.9, 0.2], &walked)),
+//!             sinkage: m(direct.value(&[8.0, -0.6, 0.0005, 1.2, 0.3], &walked)),
+//!             resistance: m(direct.value(&[0.02, 1.3, 0.001, 1.1, 0.5], &walked)),
+//!         },
+//!         cot: None,
+//!     };
+//!     let update = filter.step(&obs);
+//!     walked = update.command_mm.clone();
+//!     assert!(walked[0] >= 20.0 && walked[0] <= 50.0 && walked[1] >= 20.0 && walked[1] <= 240.0);
+//! }
+//! ```
+
+use crate::characteristics::{Characteristic, PerCharacteristic};
+use crate::ekf::{EkfError, kalman_update};
+use crate::fit::{FitData, Prior, fit_multistart};
+use crate::gait_opt::{GaitSolveOptions, ObjectiveTerm, solve_gait};
+#[allow(unused_imports)] // needed without `std`, where float methods come from libm
+use crate::math::Float;
+use crate::math::clamp_finite;
+use crate::model::{ModelForm, PowerLawModel};
+use crate::trf::TrfOptions;
+use alloc::vec;
+use alloc::vec::Vec;
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// What the gait adapter minimises.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Objective {
+    /// The paper's objective: `Σ_k w_k C_k(P)` over the three characteristics.
+    Torque {
+        /// Weight of each characteristic (non-negative, not all zero).
+        weights: PerCharacteristic<f64>,
+    },
+    /// The measured cost of transport, modelled per cycle (see the module docs).
+    Cot,
+}
+
+/// How the gait EKF forms its corrective term.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GaitCorrection {
+    /// The paper's: `y = C(P*) − C(P)` with model predictions, `H = ∂C/∂P`.
+    ModelPrediction,
+    /// `y = P* − P`, `H = I`.
+    Direct,
+}
+
+/// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills DESIGN.md §3.4's defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DualEkfConfig {
+    /// Lower bounds of the gait parameters, mm.
+    pub lower_mm: Vec<f64>,
+    /// Upper bounds of the gait parameters, mm.
+    pub upper_mm: Vec<f64>,
+    /// What to minimise.
+    pub objective: Objective,
+    /// Corrective-term form of the gait EKF.
+    pub correction: GaitCorrection,
+    /// Sliding window of observations per model (W). DESIGN.md §3.4 suggests 30; on the
+    /// issue-2 synthetic plant 60 halved the worst-case gait error (8.7 % → 6 % of the range at
+    /// 1 % noise, objective gap at cycle 40 from 4.5 % to 0.2 %), so 60 is the default.
+    pub window: usize,
+    /// Observations needed before a model is fitted and used.
+    pub min_observations: usize,
+    /// Grid points per exponent of the variable-projection start (0 disables it).
+    pub exponent_grid: usize,
+    /// Relative tolerance (`ftol`, `xtol`) of the per-cycle fits. Looser than SciPy's 1e-8:
+    /// the fit is warm-started every cycle, so it keeps refining across cycles.
+    pub fit_tolerance: f64,
+    /// Residual evaluations allowed per start of a per-cycle fit.
+    pub fit_max_evaluations: usize,
+    /// Grid of the gait problem.
+    pub gait_grid: Vec<usize>,
+    /// Prior standard deviation of θ as a fraction of each parameter's bound range.
+    pub prior_sd_fraction: f64,
+    /// Model process noise: `Q_θ = (q · prior sd)²` per cycle.
+    pub model_process_fraction: f64,
+    /// Relative measurement standard deviation assumed when a measurement comes without one.
+    pub default_relative_sigma: f64,
+    /// Initial gait covariance: `(f · range)²`.
+    pub gait_initial_fraction: f64,
+    /// Gait process noise per cycle: `(f · range)²`. With the default measurement noise the
+    /// steady-state gain is about 0.3: the nominal gait follows `P*` smoothed over a few cycles.
+    pub gait_process_fraction: f64,
+    /// Gait measurement noise: relative (model-prediction form) or fraction of range (direct).
+    pub gait_measurement_fraction: f64,
+    /// Dither: initial amplitude, fraction of range.
+    pub dither_initial: f64,
+    /// Dither: decay per cycle.
+    pub dither_decay: f64,
+    /// Dither: floor, fraction of range.
+    pub dither_floor: f64,
+    /// Convergence: nominal change below this fraction of range…
+    pub convergence_fraction: f64,
+    /// …for this many consecutive cycles.
+    pub convergence_cycles: u32,
+}
+
+/// A configuration that cannot work.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// Something about the configuration is wrong; the message says what.
+    #[error("invalid Dual EKF configuration: {field}: {reason}")]
+    Invalid {
+        /// Field name.
+        field: &'static str,
+        /// What is wrong.
+        reason: &'static str,
+    },
+}
+
+impl DualEkfConfig {
+    /// DESIGN.md §3.4's defaults for the given bounds and objective, validated.
+    pub fn new(
+        lower_mm: Vec<f64>,
+        upper_mm: Vec<f64>,
+        objective: Objective,
+    ) -> Result<Self, ConfigError> {
+        let cfg = Self {
+            lower_mm,
+            upper_mm,
+            objective,
+            correction: GaitCorrection::Direct,
+            window: 60,
+            min_observations: 6,
+            exponent_grid: 25,
+            fit_tolerance: 1e-6,
+            fit_max_evaluations: 60,
+            gait_grid: vec![16, 23],
+            prior_sd_fraction: 0.25,
+            model_process_fraction: 0.1,
+            default_relative_sigma: 0.03,
+            gait_initial_fraction: 0.3,
+            gait_process_fraction: 0.02,
+            gait_measurement_fraction: 0.05,
+            dither_initial: 0.1,
+            dither_decay: 0.93,
+            dither_floor: 0.03,
+            convergence_fraction: 0.005,
+            convergence_cycles: 3,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Number of gait parameters.
+    pub fn n_gait(&self) -> usize {
+        self.lower_mm.len()
+    }
+
+    /// Check every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, reason| Err(ConfigError::Invalid { field, reason });
+        let n = self.lower_mm.len();
+        if n == 0 || n > crate::fit::MAX_GAIT_PARAMS {
+            return bad("lower_mm", "between 1 and 6 gait parameters are supported");
+        }
+        if self.upper_mm.len() != n {
+            return bad("upper_mm", "must have as many entries as lower_mm");
+        }
+        for i in 0..n {
+            let (lo, hi) = (self.lower_mm[i], self.upper_mm[i]);
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+                return bad(
+                    "lower_mm/upper_mm",
+                    "bounds must be finite, positive and lower < upper",
+                );
+            }
+        }
+        if let Objective::Torque { weights } = &self.objective {
+            let w = [weights.slippage, weights.sinkage, weights.resistance];
+            if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
+                return bad(
+                    "objective.weights",
+                    "must be finite, non-negative and not all zero",
+                );
+            }
+        }
+        if self.window < 3 {
+            return bad("window", "must be at least 3");
+        }
+        if self.min_observations < 2 || self.min_observations > self.window {
+            return bad("min_observations", "must be between 2 and the window");
+        }
+        for (field, v) in [
+            ("prior_sd_fraction", self.prior_sd_fraction),
+            ("default_relative_sigma", self.default_relative_sigma),
+            ("gait_initial_fraction", self.gait_initial_fraction),
+            ("gait_process_fraction", self.gait_process_fraction),
+            ("gait_measurement_fraction", self.gait_measurement_fraction),
+            ("convergence_fraction", self.convergence_fraction),
+            ("fit_tolerance", self.fit_tolerance),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, "must be finite and positive");
+            }
+        }
+        for (field, v) in [
+            ("model_process_fraction", self.model_process_fraction),
+            ("dither_initial", self.dither_initial),
+            ("dither_floor", self.dither_floor),
+        ] {
+            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                return bad(field, "must be in [0, 0.5]");
+            }
+        }
+        if !(self.dither_decay.is_finite() && (0.0..=1.0).contains(&self.dither_decay)) {
+            return bad("dither_decay", "must be in [0, 1]");
+        }
+        if self.fit_max_evaluations < 5 {
+            return bad("fit_max_evaluations", "must be at least 5");
+        }
+        if self.convergence_cycles == 0 {
+            return bad("convergence_cycles", "must be at least 1");
+        }
+        Ok(())
+    }
+
+    fn range(&self, i: usize) -> f64 {
+        self.upper_mm[i] - self.lower_mm[i]
+    }
+}
+
+/// A measured value with an optional standard deviation (same units as the value).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// The value.
+    pub value: f64,
+    /// Its standard deviation; `None` uses the configured relative default.
+    pub sigma: Option<f64>,
+}
+
+/// What one gait cycle yielded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleObservation<'a> {
+    /// Gait parameters actually walked in the cycle, mm (the previous command).
+    pub walked_mm: &'a [f64],
+    /// Measured characteristics (robot means); `None` where the cycle gave no value.
+    pub characteristics: PerCharacteristic<Option<Measurement>>,
+    /// Measured cost of transport of the cycle, if available.
+    pub cot: Option<Measurement>,
+}
+
+/// Which model a report is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelSource {
+    /// One of the terrain characteristics.
+    Characteristic(Characteristic),
+    /// The cost-of-transport model.
+    CostOfTransport,
+}
+
+/// Something the filter did that the caller should know about; the filter has recovered.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "event")]
+pub enum FilterEvent {
+    /// A measurement was non-finite or non-positive and was not used.
+    MeasurementRejected {
+        /// Which model.
+        source: ModelSource,
+        /// The value received.
+        value: f64,
+    },
+    /// The walked gait parameters were non-finite or out of bounds; the cycle's data was not
+    /// used.
+    WalkedRejected,
+    /// A model fit failed; θ was kept.
+    FitFailed {
+        /// Which model.
+        source: ModelSource,
+    },
+    /// A model covariance lost positive definiteness and was reset to the prior.
+    ModelCovarianceReset {
+        /// Which model.
+        source: ModelSource,
+    },
+    /// The gait problem could not be solved this cycle; the nominal gait was kept.
+    GaitSolveFailed,
+    /// The gait covariance update failed and was reset to its initial value.
+    GaitCovarianceReset,
+}
+
+/// The filter's answer for a cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleUpdate {
+    /// Cycles processed so far (this one included).
+    pub cycle: u64,
+    /// Nominal gait parameters (the adapted gait, dither excluded), mm, inside bounds.
+    pub nominal_mm: Vec<f64>,
+    /// What to walk next cycle (nominal plus dither), mm, inside bounds.
+    pub command_mm: Vec<f64>,
+    /// The models' optimum this cycle, if the models were ready.
+    pub optimum_mm: Option<Vec<f64>>,
+    /// The models' objective at the optimum.
+    pub predicted_objective: Option<f64>,
+    /// Whether the convergence test holds this cycle.
+    pub converged: bool,
+    /// The first cycle at which the convergence test held, if ever.
+    pub converged_at_cycle: Option<u64>,
+    /// What happened that the caller should know.
+    pub events: Vec<FilterEvent>,
+}
+
+/// A ring of observations (slot order is irrelevant to least squares).
+#[derive(Clone, Debug)]
+struct Window {
+    n_gait: usize,
+    capacity: usize,
+    next: usize,
+    len: usize,
+    p_mm: Vec<f64>,
+    z: Vec<f64>,
+    sigma: Vec<f64>,
+}
+
+impl Window {
+    fn new(n_gait: usize, capacity: usize) -> Self {
+        Self {
+            n_gait,
+            capacity,
+            next: 0,
+            len: 0,
+            p_mm: vec![0.0; n_gait * capacity],
+            z: vec![0.0; capacity],
+            sigma: vec![0.0; capacity],
+        }
+    }
+
+    fn push(&mut self, p: &[f64], z: f64, sigma: f64) {
+        let s = self.next;
+        self.p_mm[s * self.n_gait..(s + 1) * self.n_gait].copy_from_slice(p);
+        self.z[s] = z;
+        self.sigma[s] = sigma;
+        self.next = (self.next + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+
+    fn data(&self) -> FitData<'_> {
+        FitData {
+            n_gait: self.n_gait,
+            p_mm: &self.p_mm[..self.len * self.n_gait],
+            z: &self.z[..self.len],
+            sigma: Some(&self.sigma[..self.len]),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct ModelFilter {
+    source: ModelSource,
+    model: PowerLawModel,
+    theta: DVector<f64>,
+    cov: DMatrix<f64>,
+    initial_cov: DMatrix<f64>,
+    process: DMatrix<f64>,
+    window: Window,
+    ready: bool,
+}
+
+impl ModelFilter {
+    fn new(source: ModelSource, form: ModelForm, cfg: &DualEkfConfig) -> Self {
+        let model = PowerLawModel::new(form, cfg.n_gait());
+        let (lb, ub) = model.bounds();
+        let sd: Vec<f64> = lb
+            .iter()
+            .zip(&ub)
+            .map(|(l, u)| cfg.prior_sd_fraction * (u - l))
+            .collect();
+        let initial_cov =
+            DMatrix::from_diagonal(&DVector::from_iterator(sd.len(), sd.iter().map(|s| s * s)));
+        let process = &initial_cov * (cfg.model_process_fraction * cfg.model_process_fraction);
+        Self {
+            source,
+            model,
+            theta: DVector::from_vec(model.generic_start()),
+            cov: initial_cov.clone(),
+            initial_cov,
+            process,
+            window: Window::new(cfg.n_gait(), cfg.window),
+            ready: false,
+        }
+    }
+
+    /// Predict, add the observation, refit, update the covariance.
+    fn observe(
+        &mut self,
+        p: &[f64],
+        z: f64,
+        sigma: f64,
+        cfg: &DualEkfConfig,
+        events: &mut Vec<FilterEvent>,
+    ) {
+        self.cov += &self.process;
+        self.window.push(p, z, sigma);
+        if self.window.len < cfg.min_observations {
+            return;
+        }
+        let l_inv = match self.cov.clone().cholesky() {
+            Some(ch) => {
+                let l = ch.l();
+                let n = l.nrows();
+                l.solve_lower_triangular(&DMatrix::identity(n, n))
+            }
+            None => None,
+        };
+        let l_inv = match l_inv {
+            Some(m) if m.iter().all(|v| v.is_finite()) => m,
+            _ => {
+                events.push(FilterEvent::ModelCovarianceReset {
+                    source: self.source,
+                });
+                self.cov = self.initial_cov.clone();
+                let ch = self
+                    .initial_cov
+                    .clone()
+                    .cholesky()
+                    .expect("diagonal positive prior");
+                let n = self.cov.nrows();
+                ch.l()
+                    .solve_lower_triangular(&DMatrix::identity(n, n))
+                    .expect("diagonal prior")
+            }
+        };
+        let prior_theta: Vec<f64> = self.theta.iter().copied().collect();
+        let prior = Prior {
+            theta: &prior_theta,
+            l_inv: &l_inv,
+        };
+        let data = self.window.data();
+        let options = TrfOptions {
+            ftol: cfg.fit_tolerance,
+            xtol: cfg.fit_tolerance,
+            max_nfev: Some(cfg.fit_max_evaluations),
+            ..TrfOptions::default()
+        };
+        let fit = match fit_multistart(
+            self.model,
+            &data,
+            Some(prior),
+            &prior_theta,
+            cfg.exponent_grid,
+            &options,
+        ) {
+            Ok(f) if f.x.iter().all(|v| v.is_finite()) => f,
+            _ => {
+                events.push(FilterEvent::FitFailed {
+                    source: self.source,
+                });
+                return;
+            }
+        };
+        let theta_new = DVector::from_vec(fit.x);
+        // Covariance update with the newest observation's Jacobian at the new θ.
+        let mut h = vec![0.0; self.model.n_params()];
+        self.model.jacobian_theta(theta_new.as_slice(), p, &mut h);
+        let h = DMatrix::from_row_slice(1, h.len(), &h);
+        let r = DMatrix::from_element(1, 1, sigma * sigma);
+        let y = DVector::zeros(1);
+        match kalman_update(&theta_new, &self.cov, &y, &h, &r) {
+            Ok((_, cov)) => self.cov = cov,
+            Err(
+                EkfError::NotPositiveDefinite
+                | EkfError::NonFinite { .. }
+                | EkfError::DimensionMismatch { .. },
+            ) => {
+                events.push(FilterEvent::ModelCovarianceReset {
+                    source: self.source,
+                });
+                self.cov = self.initial_cov.clone();
+            }
+        }
+        self.theta = theta_new;
+        self.ready = true;
+    }
+}
+
+/// The Dual EKF gait adapter. See the module docs.
+#[derive(Clone, Debug)]
+pub struct DualEkf {
+    config: DualEkfConfig,
+    models: Vec<ModelFilter>,
+    nominal: DVector<f64>,
+    gait_cov: DMatrix<f64>,
+    gait_initial_cov: DMatrix<f64>,
+    gait_process: DMatrix<f64>,
+    command: Vec<f64>,
+    cycle: u64,
+    streak: u32,
+    converged_at: Option<u64>,
+    /// Stacking weights of the cost-of-transport objective: (β_0, β per model).
+    cot_stack: Option<(f64, Vec<f64>)>,
+}
+
+/// Index of the cost-of-transport model in `DualEkf::models`.
+const COT_MODEL: usize = 3;
+
+impl DualEkf {
+    /// A filter starting from the gait `initial_mm` (clamped into the bounds).
+    pub fn new(config: DualEkfConfig, initial_mm: &[f64]) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let n = config.n_gait();
+        if initial_mm.len() != n {
+            return Err(ConfigError::Invalid {
+                field: "initial_mm",
+                reason: "must have one entry per gait parameter",
+            });
+        }
+        let mut models: Vec<ModelFilter> = Characteristic::ALL
+            .iter()
+            .map(|&c| {
+                let form = if c.inverse_model() {
+                    ModelForm::Inverse
+                } else {
+                    ModelForm::Direct
+                };
+                ModelFilter::new(ModelSource::Characteristic(c), form, &config)
+            })
+            .collect();
+        models.push(ModelFilter::new(
+            ModelSource::CostOfTransport,
+            ModelForm::Direct,
+            &config,
+        ));
+        let diag = |f: f64| {
+            DMatrix::from_diagonal(&DVector::from_iterator(
+                n,
+                (0..n).map(|i| (f * config.range(i)).powi(2)),
+            ))
+        };
+        let nominal = DVector::from_iterator(
+            n,
+            (0..n).map(|i| clamp_finite(initial_mm[i], config.lower_mm[i], config.upper_mm[i])),
+        );
+        let mut s = Self {
+            gait_cov: diag(config.gait_initial_fraction),
+            gait_initial_cov: diag(config.gait_initial_fraction),
+            gait_process: diag(config.gait_process_fraction),
+            command: nominal.iter().copied().collect(),
+            nominal,
+            models,
+            cycle: 0,
+            streak: 0,
+            converged_at: None,
+            cot_stack: None,
+            config,
+        };
+        s.command = s.dithered(0);
+        Ok(s)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DualEkfConfig {
+        &self.config
+    }
+
+    /// What to walk now (nominal plus dither), mm.
+    pub fn command_mm(&self) -> &[f64] {
+        &self.command
+    }
+
+    /// The nominal (adapted) gait, mm.
+    pub fn nominal_mm(&self) -> &[f64] {
+        self.nominal.as_slice()
+    }
+
+    /// Current θ of a characteristic's model, if fitted.
+    pub fn model_parameters(&self, c: Characteristic) -> Option<&[f64]> {
+        let m = &self.models[c.index()];
+        m.ready.then(|| m.theta.as_slice())
+    }
+
+    /// Current θ of the cost-of-transport power-law model, if fitted.
+    pub fn cot_model_parameters(&self) -> Option<&[f64]> {
+        let m = &self.models[COT_MODEL];
+        m.ready.then(|| m.theta.as_slice())
+    }
+
+    /// Forget the models and the convergence state (e.g. after a terrain change), keeping the
+    /// nominal gait.
+    pub fn reset_models(&mut self) {
+        let cfg = self.config.clone();
+        for m in &mut self.models {
+            *m = ModelFilter::new(m.source, m.model.form, &cfg);
+        }
+        self.gait_cov = self.gait_initial_cov.clone();
+        self.streak = 0;
+        self.converged_at = None;
+        self.cot_stack = None;
+    }
+
+    /// The models' prediction of the objective at `p_mm` (None until the models are ready).
+    pub fn predicted_objective(&self, p_mm: &[f64]) -> Option<f64> {
+        let (terms, constant) = self.objective_terms()?;
+        let j = crate::gait_opt::objective(&terms, p_mm);
+        j.is_finite().then_some(j + constant)
+    }
+
+    /// Process one gait cycle's observation and return the next gait.
+    pub fn step(&mut self, obs: &CycleObservation<'_>) -> CycleUpdate {
+        let mut events = Vec::new();
+        self.cycle += 1;
+        let n = self.config.n_gait();
+        let walked_ok = obs.walked_mm.len() == n
+            && (0..n).all(|i| {
+                let v = obs.walked_mm[i];
+                v.is_finite()
+                    && v >= self.config.lower_mm[i] - 1e-9
+                    && v <= self.config.upper_mm[i] + 1e-9
+            });
+        if walked_ok {
+            let needs_cot = matches!(self.config.objective, Objective::Cot);
+            for c in Characteristic::ALL {
+                if let Some(m) = obs.characteristics.get(c) {
+                    self.observe_model(c.index(), obs.walked_mm, *m, &mut events);
+                }
+            }
+            if let Some(m) = obs.cot {
+                if needs_cot {
+                    self.observe_model(COT_MODEL, obs.walked_mm, m, &mut events);
+                }
+            }
+            if needs_cot {
+                self.cot_stack = self.fit_cot_stack();
+            }
+        } else {
+            events.push(FilterEvent::WalkedRejected);
+        }
+
+        let previous = self.nominal.clone();
+        let mut optimum = None;
+        let mut predicted = None;
+        if let Some((terms, constant)) = self.objective_terms() {
+            let opts = GaitSolveOptions {
+                grid: self.config.gait_grid.clone(),
+                ..Default::default()
+            };
+            match solve_gait(&terms, &self.config.lower_mm, &self.config.upper_mm, &opts) {
+                Ok(opt) if opt.p_mm.iter().all(|v| v.is_finite()) => {
+                    let correction = self.correction(&terms, &opt.p_mm);
+                    predicted = Some(opt.objective + constant);
+                    optimum = Some((opt.p_mm, correction));
+                }
+                _ => events.push(FilterEvent::GaitSolveFailed),
+            }
+        }
+        let optimum = optimum.map(|(p_star, (y, h, r))| {
+            self.apply_gait_update(&y, &h, &r, &mut events);
+            p_star
+        });
+        // Project onto the bounds (and repair anything non-finite).
+        for i in 0..n {
+            let v = self.nominal[i];
+            self.nominal[i] = if v.is_finite() {
+                clamp_finite(v, self.config.lower_mm[i], self.config.upper_mm[i])
+            } else {
+                previous[i]
+            };
+        }
+        let moved = (0..n).any(|i| {
+            (self.nominal[i] - previous[i]).abs()
+                >= self.config.convergence_fraction * self.config.range(i)
+        });
+        let models_ready = optimum.is_some();
+        if models_ready && !moved {
+            self.streak += 1;
+        } else {
+            self.streak = 0;
+        }
+        let converged = self.streak >= self.config.convergence_cycles;
+        if converged && self.converged_at.is_none() {
+            self.converged_at = Some(self.cycle);
+        }
+        self.command = self.dithered(self.cycle);
+        CycleUpdate {
+            cycle: self.cycle,
+            nominal_mm: self.nominal.iter().copied().collect(),
+            command_mm: self.command.clone(),
+            optimum_mm: optimum,
+            predicted_objective: predicted,
+            converged,
+            converged_at_cycle: self.converged_at,
+            events,
+        }
+    }
+
+    fn observe_model(
+        &mut self,
+        index: usize,
+        p: &[f64],
+        m: Measurement,
+        events: &mut Vec<FilterEvent>,
+    ) {
+        let source = self.models[index].source;
+        if !(m.value.is_finite() && m.value > 0.0) {
+            events.push(FilterEvent::MeasurementRejected {
+                source,
+                value: m.value,
+            });
+            return;
+        }
+        let floor = 1e-9 * m.value.abs().max(1e-12);
+        let sigma = match m.sigma {
+            Some(s) if s.is_finite() && s > 0.0 => s.max(floor),
+            _ => (self.config.default_relative_sigma * m.value).max(floor),
+        };
+        let cfg = &self.config;
+        self.models[index].observe(p, m.value, sigma, cfg, events);
+    }
+
+    /// The objective as weighted model terms plus a constant, if the needed models are ready.
+    fn objective_terms(&self) -> Option<(Vec<ObjectiveTerm<'_>>, f64)> {
+        match &self.config.objective {
+            Objective::Torque { weights } => {
+                let mut terms = Vec::with_capacity(3);
+                for c in Characteristic::ALL {
+                    let w = *weights.get(c);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let m = &self.models[c.index()];
+                    if !m.ready {
+                        return None;
+                    }
+                    terms.push(ObjectiveTerm {
+                        model: m.model,
+                        theta: m.theta.as_slice(),
+                        weight: w,
+                    });
+                }
+                Some((terms, 0.0))
+            }
+            Objective::Cot => {
+                let (b0, betas) = self.cot_stack.as_ref()?;
+                let terms: Vec<ObjectiveTerm<'_>> = betas
+                    .iter()
+                    .zip(&self.models)
+                    .filter(|(b, m)| **b > 0.0 && m.ready)
+                    .map(|(b, m)| ObjectiveTerm {
+                        model: m.model,
+                        theta: m.theta.as_slice(),
+                        weight: *b,
+                    })
+                    .collect();
+                (!terms.is_empty()).then_some((terms, *b0))
+            }
+        }
+    }
+
+    /// Non-negative stacking of the ready models onto the measured cost of transport.
+    fn fit_cot_stack(&self) -> Option<(f64, Vec<f64>)> {
+        let cot = &self.models[COT_MODEL];
+        if !cot.ready {
+            return None;
+        }
+        let data = cot.window.data();
+        let m = data.len();
+        let ready: Vec<usize> = (0..self.models.len())
+            .filter(|&k| self.models[k].ready)
+            .collect();
+        // Features: each ready model's prediction at the window's gaits; weights 1/σ².
+        let mut feats = vec![0.0; m * ready.len()];
+        for (f, &k) in ready.iter().enumerate() {
+            let mdl = &self.models[k];
+            for j in 0..m {
+                let p = &data.p_mm[j * data.n_gait..(j + 1) * data.n_gait];
+                feats[f * m + j] = mdl.model.value(mdl.theta.as_slice(), p);
+            }
+        }
+        if feats.iter().any(|v| !v.is_finite()) {
+            // Fall back to the plain cost-of-transport model.
+            let mut betas = vec![0.0; self.models.len()];
+            betas[COT_MODEL] = 1.0;
+            return Some((0.0, betas));
+        }
+        let w: Vec<f64> = (0..m)
+            .map(|j| 1.0 / (data.sigma.map_or(1.0, |s| s[j])).powi(2))
+            .collect();
+        let nf = ready.len();
+        let mut best: Option<(f64, f64, Vec<f64>)> = None;
+        for mask in 1u32..(1u32 << nf) {
+            let cols: Vec<usize> = (0..nf).filter(|f| mask & (1 << f) != 0).collect();
+            let k = cols.len() + 1;
+            let mut a = DMatrix::<f64>::zeros(k, k);
+            let mut rhs = DVector::<f64>::zeros(k);
+            for j in 0..m {
+                let row: Vec<f64> = cols
+                    .iter()
+                    .map(|&f| feats[f * m + j])
+                    .chain(core::iter::once(1.0))
+                    .collect();
+                for r in 0..k {
+                    rhs[r] += w[j] * row[r] * data.z[j];
+                    for c in 0..k {
+                        a[(r, c)] += w[j] * row[r] * row[c];
+                    }
+                }
+            }
+            let Some(sol) = a.lu().solve(&rhs) else {
+                continue;
+            };
+            if sol
+                .iter()
+                .take(cols.len())
+                .any(|b| !(b.is_finite() && *b >= 0.0))
+                || !sol[k - 1].is_finite()
+            {
+                continue;
+            }
+            let cost: f64 = (0..m)
+                .map(|j| {
+                    let pred: f64 = cols
+                        .iter()
+                        .enumerate()
+                        .map(|(r, &f)| sol[r] * feats[f * m + j])
+                        .sum::<f64>()
+                        + sol[k - 1];
+                    w[j] * (data.z[j] - pred).powi(2)
+                })
+                .sum();
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                let mut betas = vec![0.0; self.models.len()];
+                for (r, &f) in cols.iter().enumerate() {
+                    betas[ready[f]] = sol[r];
+                }
+                best = Some((cost, sol[k - 1], betas));
+            }
+        }
+        best.map(|(_, b0, betas)| (b0, betas)).or_else(|| {
+            let mut betas = vec![0.0; self.models.len()];
+            betas[COT_MODEL] = 1.0;
+            Some((0.0, betas))
+        })
+    }
+
+    /// The gait EKF's corrective term `y`, Jacobian `H` and noise `R` toward `p_star`.
+    fn correction(
+        &self,
+        terms: &[ObjectiveTerm<'_>],
+        p_star: &[f64],
+    ) -> (DVector<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let n = self.config.n_gait();
+        let p_now: Vec<f64> = self.nominal.iter().copied().collect();
+        match self.config.correction {
+            GaitCorrection::Direct => {
+                let y = DVector::from_iterator(n, (0..n).map(|i| p_star[i] - p_now[i]));
+                let r = DMatrix::from_diagonal(&DVector::from_iterator(
+                    n,
+                    (0..n).map(|i| {
+                        (self.config.gait_measurement_fraction * self.config.range(i)).powi(2)
+                    }),
+                ));
+                (y, DMatrix::identity(n, n), r)
+            }
+            GaitCorrection::ModelPrediction => {
+                let m = terms.len();
+                let mut y = DVector::zeros(m);
+                let mut h = DMatrix::zeros(m, n);
+                let mut r = DMatrix::zeros(m, m);
+                let mut grad = vec![0.0; n];
+                for (k, t) in terms.iter().enumerate() {
+                    let sw = t.weight.sqrt();
+                    let c_now = t.model.value(t.theta, &p_now);
+                    let c_star = t.model.value(t.theta, p_star);
+                    t.model.jacobian_p(t.theta, &p_now, &mut grad);
+                    y[k] = sw * (c_star - c_now);
+                    for i in 0..n {
+                        h[(k, i)] = sw * grad[i];
+                    }
+                    r[(k, k)] =
+                        (self.config.gait_measurement_fraction * sw * c_now).powi(2) + 1e-18;
+                }
+                (y, h, r)
+            }
+        }
+    }
+
+    fn apply_gait_update(
+        &mut self,
+        y: &DVector<f64>,
+        h: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        events: &mut Vec<FilterEvent>,
+    ) {
+        self.gait_cov += &self.gait_process;
+        match kalman_update(&self.nominal, &self.gait_cov, y, h, r) {
+            Ok((x, p)) => {
+                self.nominal = x;
+                self.gait_cov = p;
+            }
+            Err(_) => {
+                events.push(FilterEvent::GaitCovarianceReset);
+                self.gait_cov = self.gait_initial_cov.clone();
+            }
+        }
+    }
+
+    /// Nominal plus the excitation dither of cycle `k`, reflected at the bounds.
+    fn dithered(&self, k: u64) -> Vec<f64> {
+        let n = self.config.n_gait();
+        let amp = (self.config.dither_initial * self.config.dither_decay.powf(k as f64))
+            .max(self.config.dither_floor);
+        let g = k % (1u64 << n);
+        let gray = g ^ (g >> 1);
+        (0..n)
+            .map(|i| {
+                let (lo, hi) = (self.config.lower_mm[i], self.config.upper_mm[i]);
+                let d = amp * self.config.range(i);
+                let negative = (gray >> (n - 1 - i)) & 1 == 1;
+                let signed = if negative { -d } else { d };
+                let p = self.nominal[i];
+                let v = if (lo..=hi).contains(&(p + signed)) {
+                    p + signed
+                } else {
+                    p - signed
+                };
+                clamp_finite(v, lo, hi)
+            })
+            .collect()
+    }
+}

@@ -31,6 +31,8 @@
 //! ```
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
+// Index loops mirror the formulas (Σ_j, rows/columns) in this numerical code.
+#![allow(clippy::needless_range_loop)]
 
 extern crate alloc;
 
@@ -40,6 +42,7 @@ pub mod complex_step;
 pub mod cot;
 pub mod dual_ekf;
 pub mod ekf;
+pub mod fit;
 pub mod gait_opt;
 pub mod math;
 pub mod model;

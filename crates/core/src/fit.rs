@@ -1,0 +1,550 @@
+//! Fitting the terrain models to data (DESIGN.md §3.4, "model-parameter EKF").
+//!
+//! Three pieces:
+//! - [`FitProblem`]: the weighted, optionally regularised least-squares problem
+//!   `r_j = (z_j − C(P_j; θ)) / σ_j` for the data, stacked with `L⁻¹ (θ − θ_prior)` where
+//!   `L Lᵀ = P_θ` (a MAP, i.e. iterated-EKF, update over a window of observations). Solved by
+//!   [`crate::trf::least_squares_trf`] with the analytic Jacobian of [`crate::model`].
+//! - [`variable_projection_start`]: for fixed exponents `(a_12, …, a_n2)` the model is linear in
+//!   `(a_11, …, a_n1, a_0)` (the inverse form after regressing `1/z`), so a grid of exponents
+//!   (default 25 per exponent over `[−3, 3]`) each solved by bounded weighted linear least
+//!   squares gives a global view of the cost and a start in the right basin. This is what keeps
+//!   the fit out of the trap in which a coefficient sits at its 0 bound where the exponent's
+//!   gradient vanishes (DESIGN.md §3.4, fix 1).
+//! - [`fit_multistart`]: the TRF from the variable-projection start and from a caller's start,
+//!   keeping the lower cost.
+//!
+//! ```
+//! use terrastride_core::fit::{fit_multistart, FitData};
+//! use terrastride_core::model::{ModelForm, PowerLawModel};
+//! let model = PowerLawModel::new(ModelForm::Direct, 2);
+//! let truth = [0.02, 1.3, 0.001, 1.1, 0.5];
+//! let mut p = Vec::new();
+//! let mut z = Vec::new();
+//! for i in 0..6 {
+//!     for j in 0..5 {
+//!         let pt = [20.0 + 6.0 * i as f64, 20.0 + 50.0 * j as f64];
+//!         z.push(model.value(&truth, &pt));
+//!         p.extend_from_slice(&pt);
+//!     }
+//! }
+//! let data = FitData { n_gait: 2, p_mm: &p, z: &z, sigma: None };
+//! let fit = fit_multistart(model, &data, None, &model.generic_start(), 25, &Default::default()).unwrap();
+//! assert!(fit.cost < 1e-12);
+//! ```
+
+#[allow(unused_imports)] // needed without `std`, where float methods come from libm
+use crate::math::Float;
+use crate::model::{COEFFICIENT_BOUNDS, EXPONENT_BOUNDS, ModelForm, OFFSET_BOUNDS, PowerLawModel};
+use crate::trf::{Residuals, TrfError, TrfOptions, TrfResult, least_squares_trf};
+use alloc::vec;
+use alloc::vec::Vec;
+use nalgebra::DMatrix;
+
+/// The largest number of gait parameters the variable-projection start supports.
+pub const MAX_GAIT_PARAMS: usize = 6;
+
+/// Observations: `m` rows of gait parameters (row-major, `m × n_gait`, mm) and measurements.
+#[derive(Clone, Copy, Debug)]
+pub struct FitData<'a> {
+    /// Number of gait parameters per row.
+    pub n_gait: usize,
+    /// Gait parameters, row-major.
+    pub p_mm: &'a [f64],
+    /// Measured characteristic per row.
+    pub z: &'a [f64],
+    /// Standard deviation per row (`None`: all 1, i.e. unweighted, as SciPy's default).
+    pub sigma: Option<&'a [f64]>,
+}
+
+impl FitData<'_> {
+    /// Number of observations.
+    pub fn len(&self) -> usize {
+        self.z.len()
+    }
+
+    /// Whether there are no observations.
+    pub fn is_empty(&self) -> bool {
+        self.z.is_empty()
+    }
+
+    fn row(&self, j: usize) -> &[f64] {
+        &self.p_mm[j * self.n_gait..(j + 1) * self.n_gait]
+    }
+
+    fn sigma(&self, j: usize) -> f64 {
+        self.sigma.map_or(1.0, |s| s[j])
+    }
+}
+
+/// A Gaussian prior on θ: mean and the inverse of the Cholesky factor of its covariance.
+#[derive(Clone, Copy, Debug)]
+pub struct Prior<'a> {
+    /// Prior mean (the predicted state).
+    pub theta: &'a [f64],
+    /// `L⁻¹` with `L Lᵀ = P_θ` (lower triangular).
+    pub l_inv: &'a DMatrix<f64>,
+}
+
+/// The least-squares problem of a (regularised) model fit.
+pub struct FitProblem<'a> {
+    model: PowerLawModel,
+    data: FitData<'a>,
+    prior: Option<Prior<'a>>,
+    grad: Vec<f64>,
+    /// `ln P` of every row (NaN for a non-positive P), computed once.
+    ln_p: Vec<f64>,
+}
+
+impl<'a> FitProblem<'a> {
+    /// The problem for `model` over `data`, with an optional prior.
+    pub fn new(model: PowerLawModel, data: FitData<'a>, prior: Option<Prior<'a>>) -> Self {
+        let ln_p = data
+            .p_mm
+            .iter()
+            .map(|&v| if v > 0.0 { v.ln() } else { f64::NAN })
+            .collect();
+        Self {
+            model,
+            data,
+            prior,
+            grad: vec![0.0; model.n_params()],
+            ln_p,
+        }
+    }
+
+    fn ln_row(&self, j: usize) -> &[f64] {
+        &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait]
+    }
+}
+
+impl Residuals for FitProblem<'_> {
+    fn len(&self) -> usize {
+        self.data.len()
+            + if self.prior.is_some() {
+                self.model.n_params()
+            } else {
+                0
+            }
+    }
+
+    fn residuals(&mut self, x: &[f64], r: &mut [f64]) {
+        let m = self.data.len();
+        for j in 0..m {
+            r[j] =
+                (self.model.value_from_ln(x, self.ln_row(j)) - self.data.z[j]) / self.data.sigma(j);
+        }
+        if let Some(prior) = self.prior {
+            let n = x.len();
+            for a in 0..n {
+                let mut v = 0.0;
+                for b in 0..=a {
+                    v += prior.l_inv[(a, b)] * (x[b] - prior.theta[b]);
+                }
+                r[m + a] = v;
+            }
+        }
+    }
+
+    fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>) {
+        let m = self.data.len();
+        let n = x.len();
+        for j in 0..m {
+            let ln_p = &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait];
+            self.model.jacobian_theta_from_ln(x, ln_p, &mut self.grad);
+            let s = self.data.sigma(j);
+            for a in 0..n {
+                jac[(j, a)] = self.grad[a] / s;
+            }
+        }
+        if let Some(prior) = self.prior {
+            for a in 0..n {
+                for b in 0..n {
+                    jac[(m + a, b)] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
+                }
+            }
+        }
+    }
+}
+
+/// Why a fit could not be made.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FitError {
+    /// Too few usable observations for the model.
+    #[error("{have} usable observations; at least {need} are needed")]
+    TooFewObservations {
+        /// Usable rows.
+        have: usize,
+        /// Rows needed.
+        need: usize,
+    },
+    /// Shapes disagree.
+    #[error("data shape mismatch: {reason}")]
+    Shape {
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The solver rejected the problem.
+    #[error(transparent)]
+    Trf(#[from] TrfError),
+}
+
+fn check_data(model: PowerLawModel, data: &FitData<'_>) -> Result<(), FitError> {
+    if data.n_gait != model.n_gait {
+        return Err(FitError::Shape {
+            reason: "data and model have different gait-parameter counts",
+        });
+    }
+    if data.p_mm.len() != data.z.len() * data.n_gait {
+        return Err(FitError::Shape {
+            reason: "gait-parameter rows and measurements differ in count",
+        });
+    }
+    if data.sigma.is_some_and(|s| s.len() != data.z.len()) {
+        return Err(FitError::Shape {
+            reason: "sigma and measurements differ in count",
+        });
+    }
+    if data.len() < 2 {
+        return Err(FitError::TooFewObservations {
+            have: data.len(),
+            need: 2,
+        });
+    }
+    Ok(())
+}
+
+/// Fit `model` to `data` by TRF from `x0` within the default θ bounds.
+pub fn fit_trf(
+    model: PowerLawModel,
+    data: &FitData<'_>,
+    prior: Option<Prior<'_>>,
+    x0: &[f64],
+    options: &TrfOptions,
+) -> Result<TrfResult, FitError> {
+    check_data(model, data)?;
+    let (lb, ub) = model.bounds();
+    let mut problem = FitProblem::new(model, *data, prior);
+    Ok(least_squares_trf(&mut problem, x0, &lb, &ub, options)?)
+}
+
+/// Fit from the variable-projection start and from `x0`; keep the lower cost.
+///
+/// `exponent_grid` is the number of grid points per exponent (25 in DESIGN.md §3.4); `0`
+/// skips the grid and runs from `x0` alone.
+pub fn fit_multistart(
+    model: PowerLawModel,
+    data: &FitData<'_>,
+    prior: Option<Prior<'_>>,
+    x0: &[f64],
+    exponent_grid: usize,
+    options: &TrfOptions,
+) -> Result<TrfResult, FitError> {
+    check_data(model, data)?;
+    let from_x0 = fit_trf(model, data, prior, x0, options);
+    let start = if exponent_grid >= 2 {
+        variable_projection_start(model, data, exponent_grid)
+    } else {
+        None
+    };
+    let from_grid = match start {
+        Some(s) => Some(fit_trf(model, data, prior, &s.theta, options)),
+        None => None,
+    };
+    match (from_x0, from_grid) {
+        (Ok(a), Some(Ok(b))) => Ok(if b.cost < a.cost { b } else { a }),
+        (Ok(a), _) => Ok(a),
+        (Err(_), Some(Ok(b))) => Ok(b),
+        (Err(e), _) => Err(e),
+    }
+}
+
+/// The best grid start of the variable projection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProjectionStart {
+    /// θ at the best grid point (coefficients from the linear solve).
+    pub theta: Vec<f64>,
+    /// Weighted sum of squares in the regression space (`1/z` for the inverse form).
+    pub cost: f64,
+}
+
+/// Scan the exponents on a grid, solving the bounded linear problem in the coefficients.
+///
+/// Returns `None` when there are too few usable rows (non-finite rows, and for the inverse
+/// form rows with `z ≤ 0`, are skipped) or more than [`MAX_GAIT_PARAMS`] gait parameters.
+pub fn variable_projection_start(
+    model: PowerLawModel,
+    data: &FitData<'_>,
+    grid: usize,
+) -> Option<ProjectionStart> {
+    let n = model.n_gait;
+    if n == 0 || n > MAX_GAIT_PARAMS || grid < 2 {
+        return None;
+    }
+    // Usable rows: target and weight in the space where the model is linear.
+    let mut rows: Vec<usize> = Vec::with_capacity(data.len());
+    let mut target = Vec::with_capacity(data.len());
+    let mut weight = Vec::with_capacity(data.len());
+    for j in 0..data.len() {
+        let z = data.z[j];
+        let s = data.sigma(j);
+        let p_ok = data.row(j).iter().all(|&v| v.is_finite() && v > 0.0);
+        if !(z.is_finite() && s.is_finite() && s > 0.0 && p_ok) {
+            continue;
+        }
+        let (t, w) = match model.form {
+            ModelForm::Direct => (z, 1.0 / (s * s)),
+            ModelForm::Inverse => {
+                if z <= 0.0 {
+                    continue;
+                }
+                // σ(1/z) ≈ σ_z / z².
+                (1.0 / z, z.powi(4) / (s * s))
+            }
+        };
+        rows.push(j);
+        target.push(t);
+        weight.push(w);
+    }
+    let m = rows.len();
+    if m < n + 1 {
+        return None;
+    }
+    let exps: Vec<f64> = (0..grid)
+        .map(|g| {
+            EXPONENT_BOUNDS.0
+                + (EXPONENT_BOUNDS.1 - EXPONENT_BOUNDS.0) * g as f64 / (grid - 1) as f64
+        })
+        .collect();
+    // Column (i, g) = P_i^e_g over the usable rows.
+    let ncol = n * grid;
+    let mut cols = vec![0.0; ncol * m];
+    for i in 0..n {
+        for (g, &e) in exps.iter().enumerate() {
+            let c = &mut cols[(i * grid + g) * m..(i * grid + g + 1) * m];
+            for (r, &j) in rows.iter().enumerate() {
+                c[r] = (e * data.row(j)[i].ln()).exp();
+            }
+        }
+    }
+    let col = |k: usize| &cols[k * m..(k + 1) * m];
+    // Weighted sums needed by every combination: Gram entries, column sums, column·target.
+    let mut gram = vec![0.0; ncol * ncol];
+    for a in 0..ncol {
+        for b in a..ncol {
+            if a / grid == b / grid && a != b {
+                continue; // two exponents of the same parameter never meet
+            }
+            let v: f64 = col(a)
+                .iter()
+                .zip(col(b))
+                .zip(&weight)
+                .map(|((x, y), w)| w * x * y)
+                .sum();
+            gram[a * ncol + b] = v;
+            gram[b * ncol + a] = v;
+        }
+    }
+    let colsum: Vec<f64> = (0..ncol)
+        .map(|a| col(a).iter().zip(&weight).map(|(x, w)| w * x).sum())
+        .collect();
+    let coltgt: Vec<f64> = (0..ncol)
+        .map(|a| {
+            col(a)
+                .iter()
+                .zip(&weight)
+                .zip(&target)
+                .map(|((x, w), t)| w * x * t)
+                .sum()
+        })
+        .collect();
+    let sw: f64 = weight.iter().sum();
+    let swt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t).sum();
+    let swtt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t * t).sum();
+
+    let mut best: Option<ProjectionStart> = None;
+    let mut gidx = [0usize; MAX_GAIT_PARAMS];
+    let total = grid.pow(n as u32);
+    let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
+    for _ in 0..total {
+        let k: [usize; MAX_GAIT_PARAMS] = core::array::from_fn(|i| i * grid + gidx[i]);
+        let mut sys = NormalEquations {
+            n,
+            a: [[0.0; MAX_GAIT_PARAMS + 1]; MAX_GAIT_PARAMS + 1],
+            c: [0.0; MAX_GAIT_PARAMS + 1],
+            swtt,
+        };
+        for i in 0..n {
+            for j in 0..n {
+                sys.a[i][j] = gram[k[i] * ncol + k[j]];
+            }
+            sys.a[i][n] = colsum[k[i]];
+            sys.a[n][i] = colsum[k[i]];
+            sys.c[i] = coltgt[k[i]];
+        }
+        sys.a[n][n] = sw;
+        sys.c[n] = swt;
+        if let Some(cost) = sys.solve_bounded(&mut beta) {
+            if best.as_ref().is_none_or(|b| cost < b.cost) {
+                let mut theta = vec![0.0; model.n_params()];
+                for i in 0..n {
+                    theta[2 * i] = beta[i];
+                    theta[2 * i + 1] = exps[gidx[i]];
+                }
+                theta[2 * n] = beta[n];
+                best = Some(ProjectionStart { theta, cost });
+            }
+        }
+        for gi in gidx.iter_mut().take(n) {
+            *gi += 1;
+            if *gi < grid {
+                break;
+            }
+            *gi = 0;
+        }
+    }
+    best
+}
+
+/// The normal equations of one exponent combination: unknowns `(β_1 … β_n, β_0)`, with the
+/// offset last. `a` is the weighted Gram matrix, `c` the weighted column–target products.
+struct NormalEquations {
+    n: usize,
+    a: [[f64; MAX_GAIT_PARAMS + 1]; MAX_GAIT_PARAMS + 1],
+    c: [f64; MAX_GAIT_PARAMS + 1],
+    swtt: f64,
+}
+
+impl NormalEquations {
+    /// Weighted sum of squares `βᵀAβ − 2βᵀc + Σwt²` for a full β.
+    fn cost(&self, beta: &[f64]) -> f64 {
+        let mut q = self.swtt;
+        for i in 0..=self.n {
+            let mut row = 0.0;
+            for j in 0..=self.n {
+                row += self.a[i][j] * beta[j];
+            }
+            q += beta[i] * (row - 2.0 * self.c[i]);
+        }
+        q
+    }
+
+    fn feasible(&self, beta: &[f64; MAX_GAIT_PARAMS + 1]) -> bool {
+        let n = self.n;
+        (0..n).all(|i| beta[i] >= COEFFICIENT_BOUNDS.0 && beta[i] <= COEFFICIENT_BOUNDS.1)
+            && beta[n] >= OFFSET_BOUNDS.0
+            && beta[n] <= OFFSET_BOUNDS.1
+    }
+
+    /// Minimise over the coefficient and offset bounds. The problem is a convex quadratic
+    /// over a box: if the unconstrained minimum is feasible it is the answer (the common case);
+    /// otherwise enumerate which coefficients sit at zero, with the offset free or, where it
+    /// leaves its bounds, fixed at the bound it crossed. Returns the cost and writes β.
+    fn solve_bounded(&self, out: &mut [f64; MAX_GAIT_PARAMS + 1]) -> Option<f64> {
+        let n = self.n;
+        let full = (1u32 << n) - 1;
+        let mut best: Option<f64> = None;
+        let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
+        // Full mask first: a feasible unconstrained minimum ends the search.
+        for mask in core::iter::once(full).chain(0..full) {
+            for offset in [None, Some(OFFSET_BOUNDS.0), Some(OFFSET_BOUNDS.1)] {
+                if !self.solve_subset(mask, offset, &mut beta) {
+                    continue;
+                }
+                if offset.is_none() && (beta[n] < OFFSET_BOUNDS.0 || beta[n] > OFFSET_BOUNDS.1) {
+                    continue; // try the offset at its bounds instead
+                }
+                if !self.feasible(&beta) {
+                    if offset.is_none() {
+                        break; // coefficients infeasible with a free offset: another mask
+                    }
+                    continue;
+                }
+                let cost = self.cost(&beta[..=n]);
+                if cost.is_finite() && best.is_none_or(|b| cost < b) {
+                    best = Some(cost);
+                    out.copy_from_slice(&beta);
+                }
+                if offset.is_none() {
+                    break; // a feasible free offset beats any clamped one
+                }
+            }
+            if mask == full && best.is_some() {
+                return best;
+            }
+        }
+        best
+    }
+
+    /// Solve for the coefficients in `mask` (others zero) and the offset (free, or fixed).
+    fn solve_subset(
+        &self,
+        mask: u32,
+        offset: Option<f64>,
+        beta: &mut [f64; MAX_GAIT_PARAMS + 1],
+    ) -> bool {
+        let n = self.n;
+        let mut free = [0usize; MAX_GAIT_PARAMS + 1];
+        let mut nf = 0;
+        for i in 0..n {
+            if mask & (1 << i) != 0 {
+                free[nf] = i;
+                nf += 1;
+            }
+        }
+        *beta = [0.0; MAX_GAIT_PARAMS + 1];
+        match offset {
+            None => {
+                free[nf] = n;
+                nf += 1;
+            }
+            Some(v) => beta[n] = v,
+        }
+        if nf == 0 {
+            return true;
+        }
+        let mut m = [[0.0; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1];
+        for r in 0..nf {
+            let a = free[r];
+            let mut rhs = self.c[a];
+            if offset.is_some() {
+                rhs -= self.a[a][n] * beta[n];
+            }
+            for c in 0..nf {
+                m[r][c] = self.a[a][free[c]];
+            }
+            m[r][nf] = rhs;
+        }
+        // Gaussian elimination with partial pivoting.
+        for c in 0..nf {
+            let mut piv = c;
+            for r in (c + 1)..nf {
+                if m[r][c].abs() > m[piv][c].abs() {
+                    piv = r;
+                }
+            }
+            if m[piv][c].is_nan() || m[piv][c].abs() <= 1e-300 {
+                return false;
+            }
+            m.swap(c, piv);
+            for r in (c + 1)..nf {
+                let f = m[r][c] / m[c][c];
+                for cc in c..=nf {
+                    m[r][cc] -= f * m[c][cc];
+                }
+            }
+        }
+        for c in (0..nf).rev() {
+            let mut v = m[c][nf];
+            for cc in (c + 1)..nf {
+                v -= m[c][cc] * beta[free[cc]];
+            }
+            let x = v / m[c][c];
+            if !x.is_finite() {
+                return false;
+            }
+            beta[free[c]] = x;
+        }
+        true
+    }
+}
