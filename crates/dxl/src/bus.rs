@@ -294,6 +294,15 @@ pub enum BusError {
         /// Attempts with no reply.
         timeouts: u8,
     },
+    /// The instruction gets no reply (broadcast ID, or the status return level says so), so
+    /// there is nothing to read.
+    #[error("servo {id} does not answer this instruction at status return level {level}")]
+    NoReplyExpected {
+        /// The ID addressed.
+        id: u8,
+        /// The status return level configured.
+        level: u8,
+    },
     /// A valid reply of the wrong size (a READ answered with fewer bytes, usually with an
     /// error flag such as RANGE set).
     #[error("servo {id} answered {got} bytes where {expected} were read ({error})")]
@@ -477,7 +486,8 @@ enum Awaited {
 /// use terrastride_dxl::emulator::{Emulator, EmulatorConfig, KinematicBackend};
 ///
 /// let (host, servos) = memory_pair();
-/// let emulator = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new());
+/// let emulator = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new())
+///     .expect("emulator thread");
 /// let mut bus = Bus::new(host, BusConfig::default());
 /// let found = bus.scan(1..=20).unwrap();
 /// assert_eq!(found.len(), 18);
@@ -546,15 +556,12 @@ impl<T: Transport> Bus<T> {
     /// PING `id`.
     ///
     /// # Errors
-    /// [`BusError::Timeout`] if nothing answers (the usual answer for an absent ID), and the
-    /// other transaction errors.
+    /// [`BusError::Timeout`] if nothing answers (the usual answer for an absent ID),
+    /// [`BusError::NoReplyExpected`] for the broadcast ID, and the other transaction errors.
     pub fn ping(&mut self, id: u8) -> Result<Reply, BusError> {
+        let level = self.config.status_return_level;
         self.transact(&InstructionPacket::ping(id), 0)?
-            .ok_or(BusError::Timeout {
-                id,
-                attempts: 0,
-                per_attempt: Duration::ZERO,
-            })
+            .ok_or(BusError::NoReplyExpected { id, level })
     }
 
     /// READ `length` bytes at `address` from `id`.
@@ -563,13 +570,10 @@ impl<T: Transport> Bus<T> {
     /// Transaction errors; [`BusError::UnexpectedLength`] if the reply has another size.
     pub fn read(&mut self, id: u8, address: u8, length: u8) -> Result<Reply, BusError> {
         let packet = InstructionPacket::read(id, address, length);
+        let level = self.config.status_return_level;
         let reply = self
             .transact(&packet, usize::from(length))?
-            .ok_or(BusError::Timeout {
-                id,
-                attempts: 0,
-                per_attempt: Duration::ZERO,
-            })?;
+            .ok_or(BusError::NoReplyExpected { id, level })?;
         if reply.status.params.len() != usize::from(length) {
             return Err(BusError::UnexpectedLength {
                 id,

@@ -8,7 +8,9 @@
 //! return level (register 16), return delay time (register 5), angle-limit, range and
 //! instruction errors, a checksum error for a corrupted instruction, ID changes, EEPROM lock, and
 //! the Shutdown register (an error whose bit is set in register 18 — overload and overheating by
-//! default — drops Torque Limit to 0, so the servo goes limp as a real one does).
+//! default — drops Torque Limit to 0, so the servo goes limp as a real one does). One liberty: a
+//! RESET servo becomes ID 1 and, since the emulator keeps one servo per ID, replaces any other
+//! ID 1 (a real bus would then have two servos answering as 1).
 //!
 //! Present position, speed, load, voltage and temperature come from a [`ServoBackend`]: the
 //! emulator tells it each servo's goals when they are written, and asks it for the servo's state
@@ -80,9 +82,7 @@ impl ServoCommand {
         let word = |a: usize| u16::from_le_bytes([t[a], t[a + 1]]);
         ServoCommand {
             torque_enabled: t[24] != 0,
-            goal: Position::saturating_from_radians(
-                f64::from(word(30).min(ax12::RAW_MAX)) * ax12::POSITION_UNIT_RAD,
-            ),
+            goal: Position::from_raw(word(30).min(ax12::RAW_MAX)).unwrap_or(Position::CENTER),
             moving_speed: MovingSpeed::from_raw(word(32).min(ax12::RAW_MAX))
                 .unwrap_or(MovingSpeed::UNLIMITED),
             torque_limit: TorqueLimit::from_raw(word(34).min(ax12::RAW_MAX))
@@ -410,11 +410,14 @@ type LineBaud = Box<dyn FnMut() -> Option<u32> + Send>;
 impl Emulator {
     /// Starts servos answering on `transport` (the servo end of a [`crate::bus::memory_pair`],
     /// say). The line is taken to run at [`EmulatorConfig::line_baud`].
+    ///
+    /// # Errors
+    /// [`EmulatorError::Thread`].
     pub fn spawn<T: Transport + 'static>(
         transport: T,
         config: EmulatorConfig,
         backend: impl ServoBackend,
-    ) -> Self {
+    ) -> Result<Self, EmulatorError> {
         let line = config.line_baud;
         Self::start(
             transport,
@@ -422,16 +425,6 @@ impl Emulator {
             config,
             Box::new(backend),
         )
-        .unwrap_or_else(|(e, shared)| {
-            // Without a thread there is no emulator; keep the handle so the caller's reads
-            // simply time out, and say why.
-            eprintln!("terrastride-dxl emulator: {e}");
-            Emulator {
-                shared,
-                thread: None,
-                port_path: None,
-            }
-        })
     }
 
     /// Starts servos answering on a new pseudo-terminal; open [`Emulator::port_path`] as the
@@ -448,7 +441,7 @@ impl Emulator {
         let path = serialport::SerialPort::name(&slave);
         let line: LineBaud = Box::new(move || serialport::SerialPort::baud_rate(&slave).ok());
         let transport = crate::bus::SerialTransport::new(Box::new(master));
-        let mut em = Self::start(transport, line, config, Box::new(backend)).map_err(|(e, _)| e)?;
+        let mut em = Self::start(transport, line, config, Box::new(backend))?;
         em.port_path = path;
         Ok(em)
     }
@@ -458,7 +451,7 @@ impl Emulator {
         mut line_baud: LineBaud,
         config: EmulatorConfig,
         backend: Box<dyn ServoBackend>,
-    ) -> Result<Self, (EmulatorError, Arc<Shared>)> {
+    ) -> Result<Self, EmulatorError> {
         let t0 = Instant::now();
         let mut servos = BTreeMap::new();
         for &id in &config.ids {
@@ -546,7 +539,7 @@ impl Emulator {
                 thread: Some(handle),
                 port_path: None,
             }),
-            Err(source) => Err((EmulatorError::Thread { source }, shared)),
+            Err(source) => Err(EmulatorError::Thread { source }),
         }
     }
 
@@ -685,7 +678,7 @@ impl State {
         if id == BROADCAST_ID || !self.hears(id, baud) {
             return None;
         }
-        self.reply(id, StatusError::CHECKSUM, &[], true)
+        self.reply(id, StatusError::CHECKSUM, &[])
     }
 
     fn on_frame(&mut self, frame: &Frame, baud: u32) -> Option<Outgoing> {
@@ -697,7 +690,7 @@ impl State {
                 if id == BROADCAST_ID || !self.hears(id, baud) {
                     return None;
                 }
-                return self.reply(id, StatusError::INSTRUCTION, &[], true);
+                return self.reply(id, StatusError::INSTRUCTION, &[]);
             }
         };
         if id == BROADCAST_ID {
@@ -722,7 +715,7 @@ impl State {
         }
         // After a WRITE to the ID or a RESET the servo answers under the ID it was addressed
         // by (the e-manual's RESET example answers as ID 0 although the ID becomes 1).
-        self.reply(id, error, data.as_slice(), true)
+        self.reply(id, error, data.as_slice())
     }
 
     /// Runs `instruction` on servo `id`; returns the error flags and the bytes read (READ).
@@ -924,7 +917,7 @@ impl State {
         }
     }
 
-    fn reply(&mut self, id: u8, error: StatusError, data: &[u8], count: bool) -> Option<Outgoing> {
+    fn reply(&mut self, id: u8, error: StatusError, data: &[u8]) -> Option<Outgoing> {
         let faults = self.servos.get(&id).map(|s| s.faults).unwrap_or_default();
         let delay_reg = self.servos.get(&id).map_or(250, |s| {
             s.table[usize::from(ax12::RETURN_DELAY_TIME.address)]
@@ -940,9 +933,7 @@ impl State {
         if late_by > Duration::ZERO {
             self.stats.late += 1;
         }
-        if count {
-            self.stats.replies += 1;
-        }
+        self.stats.replies += 1;
         Some(Outgoing {
             bytes,
             len,

@@ -233,7 +233,8 @@ fn issue6_emulator_protocol_semantics_over_memory() {
             ..EmulatorConfig::default()
         },
         KinematicBackend::new(),
-    );
+    )
+    .unwrap();
     let mut bus = Bus::new(host, BusConfig::default());
     // READ past the table: RANGE, no data.
     let err = bus.read(1, 45, 10).unwrap_err();
