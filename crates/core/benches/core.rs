@@ -133,58 +133,60 @@ fn benches(c: &mut Criterion) {
         b.iter(|| black_box(kalman_update(&x, &p, &y, &h, &r).unwrap()))
     });
 
-    // A whole Dual EKF cycle in steady state: window of 30 full, three characteristics.
-    let direct = PowerLawModel::new(ModelForm::Direct, 2);
-    let inverse = PowerLawModel::new(ModelForm::Inverse, 2);
-    let weights = PerCharacteristic {
-        slippage: 2.0,
-        sinkage: 3.0,
-        resistance: 1.0,
-    };
-    let cfg = DualEkfConfig::new(
-        vec![20.0, 20.0],
-        vec![50.0, 240.0],
-        Objective::Torque { weights },
-    )
-    .unwrap();
-    let mut filter = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
-    let mut k = 0u64;
-    let obs_for = |walked: &[f64], k: u64| {
-        let wobble = 1.0 + 0.01 * ((k as f64) * 1.7).sin();
-        let m = |v: f64| {
-            Some(Measurement {
-                value: v * wobble,
-                sigma: None,
-            })
+    // A whole Dual EKF cycle in steady state: window full, three characteristics.
+    for window in [30usize, 60] {
+        let direct = PowerLawModel::new(ModelForm::Direct, 2);
+        let inverse = PowerLawModel::new(ModelForm::Inverse, 2);
+        let weights = PerCharacteristic {
+            slippage: 2.0,
+            sinkage: 3.0,
+            resistance: 1.0,
         };
-        PerCharacteristic {
-            slippage: m(inverse.value(&[0.05, 0.8, 0.02, 0.9, 0.2], walked)),
-            sinkage: m(direct.value(&[8.0, -0.6, 0.0005, 1.2, 0.3], walked)),
-            resistance: m(direct.value(&[0.02, 1.3, 0.001, 1.1, 0.5], walked)),
-        }
-    };
-    for _ in 0..35 {
-        let walked = filter.command_mm().to_vec();
-        let ch = obs_for(&walked, k);
-        filter.step(&CycleObservation {
-            walked_mm: &walked,
-            characteristics: ch,
-            cot: None,
-        });
-        k += 1;
-    }
-    c.bench_function("dual_ekf_cycle_torque_w30", |b| {
-        b.iter(|| {
+        let cfg = DualEkfConfig::new(
+            vec![20.0, 20.0],
+            vec![50.0, 240.0],
+            Objective::Torque { weights },
+        )
+        .unwrap();
+        let mut filter = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
+        let mut k = 0u64;
+        let obs_for = |walked: &[f64], k: u64| {
+            let wobble = 1.0 + 0.01 * ((k as f64) * 1.7).sin();
+            let m = |v: f64| {
+                Some(Measurement {
+                    value: v * wobble,
+                    sigma: None,
+                })
+            };
+            PerCharacteristic {
+                slippage: m(inverse.value(&[0.05, 0.8, 0.02, 0.9, 0.2], walked)),
+                sinkage: m(direct.value(&[8.0, -0.6, 0.0005, 1.2, 0.3], walked)),
+                resistance: m(direct.value(&[0.02, 1.3, 0.001, 1.1, 0.5], walked)),
+            }
+        };
+        for _ in 0..window + 5 {
             let walked = filter.command_mm().to_vec();
             let ch = obs_for(&walked, k);
-            k += 1;
-            black_box(filter.step(&CycleObservation {
+            filter.step(&CycleObservation {
                 walked_mm: &walked,
                 characteristics: ch,
                 cot: None,
-            }))
-        })
-    });
+            });
+            k += 1;
+        }
+        c.bench_function(&format!("dual_ekf_cycle_torque_w{window}"), |b| {
+            b.iter(|| {
+                let walked = filter.command_mm().to_vec();
+                let ch = obs_for(&walked, k);
+                k += 1;
+                black_box(filter.step(&CycleObservation {
+                    walked_mm: &walked,
+                    characteristics: ch,
+                    cot: None,
+                }))
+            })
+        });
+    }
 }
 
 criterion_group! {
