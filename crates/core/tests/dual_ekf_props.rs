@@ -10,7 +10,13 @@ use terrastride_core::dual_ekf::{
 
 /// One cycle of input: characteristics, cost of transport, sigma, walked gait (as fractions
 /// of the range), and whether the walked gait is the filter's own command.
-type WildCycle = (PerCharacteristic<Option<f64>>, Option<f64>, Option<f64>, [f64; 2], bool);
+type WildCycle = (
+    PerCharacteristic<Option<f64>>,
+    Option<f64>,
+    Option<f64>,
+    [f64; 2],
+    bool,
+);
 
 fn wild_value() -> impl Strategy<Value = Option<f64>> {
     prop_oneof![
@@ -44,10 +50,7 @@ prop_compose! {
     }
 }
 
-fn check(
-    objective: Objective,
-    cycles: &[WildCycle],
-) {
+fn check(objective: Objective, cycles: &[WildCycle]) {
     let lo = [20.0, 20.0];
     let hi = [50.0, 240.0];
     let cfg = DualEkfConfig::new(lo.to_vec(), hi.to_vec(), objective).unwrap();
