@@ -4,12 +4,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use std::io::Write;
+
+use anyhow::bail;
 use terrastride_core::binner::Estimate;
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::hexapod::TelemetryConfig;
-use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
+use terrastride_sim::terrain::Terrain;
 use terrastride_sim::walk::{WalkReport, WalkSpec};
 
 /// Walk a fixed gait on a simulated terrain.
@@ -46,8 +48,9 @@ pub struct WalkArgs {
     /// Fraction of status packets dropped at random.
     #[arg(long, value_name = "P", default_value_t = 0.10)]
     pub drop: f64,
-    /// Physics step, ms.
-    #[arg(long, value_name = "MS", default_value_t = 1.0)]
+    /// Physics step, ms (0.5 is the fastest step that passes the accuracy test against a
+    /// converged reference; see BENCHMARKS.md).
+    #[arg(long, value_name = "MS", default_value_t = 0.5)]
     pub dt_ms: f64,
     /// Print the report as JSON.
     #[arg(long)]
@@ -57,8 +60,7 @@ pub struct WalkArgs {
 /// Run the subcommand.
 pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     let terrain = match (&args.terrain, &args.terrain_file) {
-        (Some(name), None) => Terrain::builtin(name)
-            .with_context(|| format!("built-in terrains: {}", BUILTIN_NAMES.join(", ")))?,
+        (Some(name), None) => Terrain::builtin(name)?,
         (None, Some(path)) => Terrain::from_file(path)?,
         _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
     };
@@ -111,12 +113,17 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+    let mut out = std::io::stdout().lock();
+    let written = if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
     } else {
-        print_text(&report);
+        print_text(&mut out, &report)
+    };
+    match written {
+        // A closed pipe (`| head`) is not an error of the walk.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
     }
-    Ok(())
 }
 
 fn fmt_est(e: &Option<Estimate>) -> String {
@@ -129,8 +136,9 @@ fn fmt_est(e: &Option<Estimate>) -> String {
     }
 }
 
-fn print_text(r: &WalkReport) {
-    println!(
+fn print_text(out: &mut impl Write, r: &WalkReport) -> std::io::Result<()> {
+    writeln!(
+        out,
         "walk on {}: L_H {:.0} mm, S_L {:.0} mm, {:.2} Hz, {:.1} s, seed {}",
         r.terrain,
         r.leg_height_m * 1e3,
@@ -138,61 +146,71 @@ fn print_text(r: &WalkReport) {
         r.frequency_hz,
         r.duration_s,
         r.seed
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "distance        {:.3} m forward ({:.1} % of the no-slip {:.3} m), {:+.3} m sideways",
         r.distance_m,
         100.0 * r.distance_m / r.no_slip_distance_m.max(1e-9),
         r.no_slip_distance_m,
         r.lateral_m
-    );
-    println!("speed           {:.4} m/s", r.speed_mps);
-    println!("heading drift   {:+.2}°", r.heading_drift_deg);
-    println!(
+    )?;
+    writeln!(out, "speed           {:.4} m/s", r.speed_mps)?;
+    writeln!(out, "heading drift   {:+.2}°", r.heading_drift_deg)?;
+    writeln!(
+        out,
         "upright         {} (min body up-z {:.3})",
         if r.upright { "yes" } else { "NO" },
         r.min_up_z
-    );
-    println!("bus current     {:.3} A (mean)", r.mean_bus_current_a);
-    println!("cost of transp. {:.2}", r.cost_of_transport);
-    println!(
+    )?;
+    writeln!(out, "bus current     {:.3} A (mean)", r.mean_bus_current_a)?;
+    writeln!(out, "cost of transp. {:.2}", r.cost_of_transport)?;
+    writeln!(
+        out,
         "|torque| mean   coxa {:.3}, femur {:.3}, tibia {:.3} N·m",
         r.mean_abs_torque_nm[0], r.mean_abs_torque_nm[1], r.mean_abs_torque_nm[2]
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "feet (truth)    slip {:.4} m/s, sinkage {:.2} mm, in contact {:.0} %",
         r.feet.mean_slip_speed_mps,
         r.feet.mean_sinkage_m * 1e3,
         100.0 * r.feet.contact_fraction
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "telemetry       {:.1} Hz per servo delivered, {:.1} % lost",
         r.telemetry_rate_hz,
         100.0 * r.drop_fraction
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "simulation      {} steps in {:.2} s wall, real-time factor {:.1}×",
         r.steps, r.wall_s, r.real_time_factor
-    );
-    println!();
-    println!(
+    )?;
+    writeln!(out)?;
+    writeln!(
+        out,
         "cycle  {:<38} {:<38} {:<38}",
         "slippage 1/(N·m) [95 %]", "sinkage N·m [95 %]", "resistance N·m [95 %]"
-    );
+    )?;
     for c in &r.cycles {
-        println!(
+        writeln!(
+            out,
             "{:>5}  {:<38} {:<38} {:<38}",
             c.cycle,
             fmt_est(&c.robot.slippage),
             fmt_est(&c.robot.sinkage),
             fmt_est(&c.robot.resistance)
-        );
+        )?;
     }
     let m = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.4}"));
-    println!(
+    writeln!(
+        out,
         " mean  {:<38} {:<38} {:<38}",
         m(r.means.slippage),
         m(r.means.sinkage),
         m(r.means.resistance)
-    );
+    )?;
+    Ok(())
 }

@@ -8,23 +8,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let dur: f64 = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(6.0);
     let seeds: u64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(2);
-    let combos = [
-        (30.0, 120.0),
-        (20.0, 120.0),
-        (35.0, 120.0),
-        (50.0, 120.0),
-        (30.0, 60.0),
-        (30.0, 180.0),
-    ];
-    println!("terrain   L_H  S_L   resist  slipp   sink    slip_m/s sink_mm dist   I_A    rtf");
+    let full = args.get(3).map(String::as_str) != Some("basic");
+    let combos: Vec<(f64, f64, f64)> = if full {
+        vec![
+            (30.0, 120.0, 1.0),
+            (20.0, 120.0, 1.0),
+            (35.0, 120.0, 1.0),
+            (50.0, 120.0, 1.0),
+            (30.0, 60.0, 1.0),
+            (30.0, 180.0, 1.0),
+            (30.0, 120.0, 0.5),
+            (30.0, 120.0, 1.5),
+        ]
+    } else {
+        vec![(30.0, 120.0, 1.0)]
+    };
+    println!(
+        "terrain   L_H  S_L   f    resist  slipp   sink    slip_m/s sink_mm dist   I_A    rtf"
+    );
     for t in BUILTIN_NAMES {
-        for (lh, sl) in combos {
+        for &(lh, sl, f) in &combos {
             let mut acc = [0.0f64; 8];
             for seed in 1..=seeds {
                 let p = GaitParams {
                     leg_height_m: lh * 1e-3,
                     stride_m: sl * 1e-3,
-                    frequency_hz: 1.0,
+                    frequency_hz: f,
                 };
                 let r = run(&WalkSpec::new(Terrain::builtin(t)?, p, dur, seed), |_| {})?;
                 let v = [
@@ -42,7 +51,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             println!(
-                "{t:>8} {lh:>4} {sl:>4}  {:.4}  {:.4}  {:.4}  {:.4}   {:.2}    {:.3}  {:.3}  {:.2}",
+                "{t:>8} {lh:>4} {sl:>4} {f:.1}  {:.4}  {:.4}  {:.4}  {:.4}   {:.2}    {:.3}  {:.3}  {:.2}",
                 acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7]
             );
         }

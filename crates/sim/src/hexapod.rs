@@ -20,7 +20,8 @@
 //! See [`TelemetryConfig`]: each servo is polled round-robin at `rate_hz` (jittered), status
 //! packets arrive after `latency_s`, a fraction is dropped at random, and none arrive during
 //! periodic gaps (the paper's microcontroller sending commands). Positions are quantised to
-//! the servo's 1024 units and loads to the AX-12A Present Load register (10 bits + direction).
+//! the servo's 1024 units and loads to the AX-12A Present Load register (10 bits + direction),
+//! filled with the output torque (or the PWM drive, [`LoadReading`]) as a fraction of stall.
 //! Ground truth (pose, velocity, per-foot slip and sinkage, bus current) is sampled at
 //! `ground_truth_period_s`; the bus current also at `current_period_s` as a current sensor
 //! would (1 mA resolution).
@@ -84,6 +85,17 @@ impl TelemetryConfig {
     }
 }
 
+/// What the simulated Present Load register reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LoadReading {
+    /// The output torque `τ_stall·d − b·ω` as a fraction of the stall torque: the load the
+    /// joint actually carries, as DESIGN.md §3.2 and the paper read the register (default).
+    Torque,
+    /// The PWM drive `d` itself, which a real AX-12A's register follows more closely (a servo
+    /// moving freely reads the drive it needs against its own back-EMF).
+    Duty,
+}
+
 /// Electrical parameters beyond the servos'.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ElectricalConfig {
@@ -112,6 +124,8 @@ pub struct SimConfig {
     pub current_period_s: f64,
     /// Probability that a goal packet is lost on the way to the servos.
     pub goal_drop_probability: f64,
+    /// What the Present Load reading reports.
+    pub load_reading: LoadReading,
 }
 
 impl Default for SimConfig {
@@ -131,6 +145,7 @@ impl Default for SimConfig {
             ground_truth_period_s: 0.01,
             current_period_s: 0.01,
             goal_drop_probability: 0.0,
+            load_reading: LoadReading::Torque,
         }
     }
 }
@@ -708,7 +723,13 @@ impl Hexapod {
                     continue;
                 }
                 let j = self.joints[k];
-                let load_reg = self.servo.present_load_register(j.duty);
+                let fraction = match self.config.load_reading {
+                    LoadReading::Torque => (self.servo.torque(j.duty, j.omega)
+                        / self.servo.stall_torque)
+                        .clamp(-1.0, 1.0),
+                    LoadReading::Duty => j.duty,
+                };
+                let load_reg = self.servo.present_load_register(fraction);
                 let pos_units = self.servo.angle_to_units(j.angle);
                 let sample = ServoSample {
                     time_s: t_poll + self.config.telemetry.latency_s,

@@ -22,10 +22,12 @@
 //! of a few 1e-5 kg·m²).
 //!
 //! # Present load
-//! The AX-12A's Present Load register is its output drive as a fraction of the maximum:
-//! 10 bits of magnitude (0–1023 = 0–100 %) and bit 10 for the direction (set for clockwise,
-//! i.e. negative in our convention). We report the duty `d` that way; with DESIGN.md §3.2's
-//! conversion (× 1.5 N·m / 1023) it reads as the torque the servo is trying to deliver.
+//! The AX-12A's Present Load register is a fraction of the maximum torque: 10 bits of
+//! magnitude (0–1023 = 0–100 %) and bit 10 for the direction (set for clockwise, i.e.
+//! negative in our convention). [`ServoModel::present_load_register`] encodes a signed
+//! fraction that way; the simulator fills it with the output torque over the stall torque by
+//! default (what DESIGN.md §3.2 and the paper read it as), or with the PWM drive `d`, which
+//! the real register follows more closely (see `hexapod::LoadReading`).
 //!
 //! # Electrical model
 //! Motor current `i_m = i_stall · (d − ω/ω₀)` (torque constant τ_stall / i_stall). An ideal
@@ -127,10 +129,11 @@ impl ServoModel {
         self.idle_current + (duty * i_motor).max(0.0)
     }
 
-    /// Present Load register value for duty `d`: 10-bit magnitude, bit 10 = clockwise.
-    pub fn present_load_register(&self, duty: f64) -> u16 {
-        let mag = (duty.abs() * 1023.0).round().clamp(0.0, 1023.0) as u16;
-        if duty < 0.0 && mag > 0 {
+    /// Present Load register value for a signed fraction of the maximum torque (or drive):
+    /// 10-bit magnitude, bit 10 = clockwise.
+    pub fn present_load_register(&self, fraction: f64) -> u16 {
+        let mag = (fraction.abs() * 1023.0).round().clamp(0.0, 1023.0) as u16;
+        if fraction < 0.0 && mag > 0 {
             mag | 0x400
         } else {
             mag
