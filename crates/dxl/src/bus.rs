@@ -245,7 +245,11 @@ impl BusConfig {
     /// When a reply of `reply_len` bytes is due after the instruction has left the wire: the
     /// return delay, the reply's own wire time, and the margin.
     pub fn reply_window(&self, reply_len: usize) -> Duration {
-        self.return_delay + self.wire_time(reply_len) + self.timeout_margin
+        // Capped at an hour so that no setting can overflow a deadline.
+        self.return_delay
+            .saturating_add(self.wire_time(reply_len))
+            .saturating_add(self.timeout_margin)
+            .min(Duration::from_secs(3600))
     }
 }
 

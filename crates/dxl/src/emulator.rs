@@ -268,11 +268,14 @@ impl ServoFaults {
         }
     }
 
-    /// Silent for `d` from now.
+    /// Silent for `d` from now (for good if `d` reaches past what the clock can represent).
     pub fn silent_for(d: Duration) -> Self {
-        ServoFaults {
-            silent_until: Some(Instant::now() + d),
-            ..ServoFaults::default()
+        match Instant::now().checked_add(d) {
+            Some(until) => ServoFaults {
+                silent_until: Some(until),
+                ..ServoFaults::default()
+            },
+            None => ServoFaults::silent(),
         }
     }
 
@@ -929,7 +932,10 @@ impl State {
             bytes[len - 1] ^= 0x5A;
             self.stats.corrupted += 1;
         }
-        let late_by = faults.late_by.unwrap_or(Duration::ZERO);
+        let late_by = faults
+            .late_by
+            .unwrap_or(Duration::ZERO)
+            .min(Duration::from_secs(3600));
         if late_by > Duration::ZERO {
             self.stats.late += 1;
         }

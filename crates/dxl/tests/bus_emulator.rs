@@ -307,3 +307,16 @@ fn issue6_round_robin_telemetry_rate_on_a_pty() {
     assert!(min > 5.0, "{rates:?}");
     assert!(max < 77.5, "faster than the wire allows: {rates:?}");
 }
+
+#[test]
+fn issue6_extreme_settings_do_not_panic() {
+    let cfg = BusConfig {
+        baud: 0,
+        timeout_margin: Duration::MAX,
+        return_delay: Duration::MAX,
+        ..BusConfig::default()
+    };
+    assert!(cfg.reply_window(14) <= Duration::from_secs(3600));
+    let f = ServoFaults::silent_for(Duration::MAX);
+    assert!(f.silent);
+}
