@@ -48,9 +48,9 @@ pub struct WalkArgs {
     /// Fraction of status packets dropped at random.
     #[arg(long, value_name = "P", default_value_t = 0.10)]
     pub drop: f64,
-    /// Physics step, ms (0.5 is the fastest step that passes the accuracy test against a
+    /// Physics step, ms (1 is the fastest step that passes the accuracy test against a
     /// converged reference; see BENCHMARKS.md).
-    #[arg(long, value_name = "MS", default_value_t = 0.5)]
+    #[arg(long, value_name = "MS", default_value_t = 1.0)]
     pub dt_ms: f64,
     /// Print the report as JSON.
     #[arg(long)]

@@ -1,7 +1,7 @@
 //! Physics steps per second of the full hexapod walking on each built-in terrain.
 //!
 //! One iteration is one 10 ms control tick of the 1 Hz, L_H 30 mm, S_L 120 mm tripod
-//! (20 physics steps at the default 0.5 ms), so the throughput reads as steps/s and the
+//! (10 physics steps at the default 1 ms), so the throughput reads as steps/s and the
 //! real-time factor is (steps/s) × dt.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

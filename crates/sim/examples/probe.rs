@@ -25,7 +25,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(f) = env("GEAR_FRICTION") {
         cfg.gear_friction_nm = f;
     }
-    let mut sim = Hexapod::new(&robot, Terrain::builtin(terrain)?, cfg)?;
+    let ground = if terrain.ends_with(".toml") {
+        Terrain::from_file(std::path::Path::new(terrain))?
+    } else {
+        Terrain::builtin(terrain)?
+    };
+    let mut sim = Hexapod::new(&robot, ground, cfg)?;
     let params = GaitParams {
         leg_height_m: 0.03,
         stride_m: 0.12,

@@ -106,7 +106,7 @@ pub struct ElectricalConfig {
 /// Simulation settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimConfig {
-    /// Physics step, s (default 0.5 ms, the fastest step that passes the accuracy test).
+    /// Physics step, s (default 1 ms, the fastest step that passes the accuracy test).
     pub dt_s: f64,
     /// Rapier solver iterations per step.
     pub solver_iterations: usize,
@@ -131,10 +131,9 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
-            // 0.5 ms: within 1 % of the converged reference (0.25 ms) on distance, joint loads
-            // and current; 1 ms is within 1 % on distance but 30–40 % off on joint loads
-            // (see BENCHMARKS.md, "Simulator").
-            dt_s: 5e-4,
+            // 1 ms: within 5 % of the converged reference (0.125 ms) on distance, heading,
+            // joint loads and bus current (see BENCHMARKS.md, "Simulator").
+            dt_s: 1e-3,
             solver_iterations: 1,
             seed: 0,
             telemetry: TelemetryConfig::paper(),

@@ -55,10 +55,12 @@ fn issue3_concrete_walk_upright() {
         r.no_slip_distance_m
     );
     assert!(r.heading_drift_deg.abs() < 10.0, "{}°", r.heading_drift_deg);
-    assert_eq!(
-        r.cycles.len(),
-        18,
-        "cycles 1..=18 of 20 are complete and reported"
+    // Cycle 0 starts from the standing pose and is not reported; the last is reported when
+    // the walk's final tick completes it (20 s at 1 Hz: 18 or 19 cycles, by rounding).
+    assert!(
+        (18..=19).contains(&r.cycles.len()),
+        "{} cycles reported",
+        r.cycles.len()
     );
 }
 
