@@ -22,6 +22,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         solver_iterations: iters,
         ..SimConfig::default()
     };
+    if std::env::var("IMPULSE").is_ok() {
+        cfg.joints = terrastride_sim::hexapod::JointModel::Impulse;
+    }
     if let Some(f) = env("GEAR_FRICTION") {
         cfg.gear_friction_nm = f;
     }

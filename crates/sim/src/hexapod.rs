@@ -85,6 +85,18 @@ impl TelemetryConfig {
     }
 }
 
+/// How rapier represents the 18 leg joints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointModel {
+    /// One reduced-coordinate multibody (24 DoF); armature, back-EMF damping and gear friction
+    /// are treated implicitly by the multibody solver (default, accurate).
+    Multibody,
+    /// Impulse (constraint) joints between free bodies: the armature is added to each child
+    /// link's inertia about its joint axis, damping and gear friction (regularised over
+    /// 0.05 rad/s) are explicit torques. Experimental: faster per step, less accurate.
+    Impulse,
+}
+
 /// What the simulated Present Load register reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LoadReading {
@@ -126,6 +138,8 @@ pub struct SimConfig {
     pub goal_drop_probability: f64,
     /// What the Present Load reading reports.
     pub load_reading: LoadReading,
+    /// Joint representation.
+    pub joints: JointModel,
 }
 
 impl Default for SimConfig {
@@ -145,6 +159,7 @@ impl Default for SimConfig {
             current_period_s: 0.01,
             goal_drop_probability: 0.0,
             load_reading: LoadReading::Torque,
+            joints: JointModel::Multibody,
         }
     }
 }
@@ -265,6 +280,7 @@ pub struct Hexapod {
     robot: RobotDescription,
     config: SimConfig,
     servo: ServoModel,
+    joint_damping: f64,
     world: PhysicsWorld,
     body: RigidBodyHandle,
     tibiae: Vec<RigidBodyHandle>,
@@ -372,39 +388,52 @@ impl Hexapod {
             let pitch_axis = yaw * Vector::new(0.0, -1.0, 0.0);
             let mount_b = v3(mount.mount_in_body);
             let body_pos = Vector::new(0.0, 0.0, body_z0);
+            let impulse = config.joints == JointModel::Impulse;
+            let q = q_neutral[leg];
+            // Multibody: zero-angle poses (forward kinematics sets the angles below).
+            // Impulse: the bodies are placed at the stance's poses directly.
+            let (r_coxa, r_femur, r_tibia) = if impulse {
+                let rc = Quat::from_rotation_z(q[0]);
+                let rf = rc * Quat::from_axis_angle(pitch_axis, q[1]);
+                let rt = rf * Quat::from_axis_angle(pitch_axis, q[2]);
+                (rc, rf, rt)
+            } else {
+                (Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY)
+            };
+            let arm = if impulse { servo.armature } else { 0.0 };
             let coxa_origin = body_pos + mount_b;
-            let femur_origin = coxa_origin + out * t.coxa_length;
-            let tibia_origin = femur_origin + out * t.femur_length;
+            let femur_origin = coxa_origin + r_coxa * (out * t.coxa_length);
+            let tibia_origin = femur_origin + r_femur * (out * t.femur_length);
 
             let coxa = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .translation(coxa_origin)
+                    .pose(Pose::from_parts(coxa_origin, r_coxa))
                     .additional_mass_properties(MassProperties::with_principal_inertia_frame(
                         out * (0.5 * t.coxa_length),
                         t.coxa_mass,
-                        Vector::new(coxa_long, coxa_trans, coxa_trans),
+                        Vector::new(coxa_long, coxa_trans, coxa_trans + arm),
                         yaw,
                     ))
                     .can_sleep(false),
             );
             let femur = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .translation(femur_origin)
+                    .pose(Pose::from_parts(femur_origin, r_femur))
                     .additional_mass_properties(MassProperties::with_principal_inertia_frame(
                         out * (0.5 * t.femur_length),
                         t.femur_mass,
-                        Vector::new(femur_long, femur_trans, femur_trans),
+                        Vector::new(femur_long, femur_trans + arm, femur_trans),
                         yaw,
                     ))
                     .can_sleep(false),
             );
             let tibia = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .translation(tibia_origin)
+                    .pose(Pose::from_parts(tibia_origin, r_tibia))
                     .additional_mass_properties(MassProperties::with_principal_inertia_frame(
                         Vector::new(0.0, 0.0, com_z),
                         tib_m,
-                        Vector::new(tib_trans, tib_trans, tib_long),
+                        Vector::new(tib_trans, tib_trans + arm, tib_long),
                         yaw,
                     ))
                     .can_sleep(false),
@@ -431,10 +460,14 @@ impl Hexapod {
                     .local_anchor1(anchor1)
                     .local_anchor2(Vector::ZERO)
                     .contacts_enabled(false);
-                let h = world
-                    .insert_multibody_joint(parent, child, joint)
-                    .ok_or_else(|| SimError::Stance("multibody joint refused".into()))?;
-                handles.push(h);
+                if impulse {
+                    world.insert_impulse_joint(parent, child, joint);
+                } else {
+                    let h = world
+                        .insert_multibody_joint(parent, child, joint)
+                        .ok_or_else(|| SimError::Stance("multibody joint refused".into()))?;
+                    handles.push(h);
+                }
                 joints.push(Joint {
                     parent,
                     child,
@@ -450,6 +483,10 @@ impl Hexapod {
 
         // Joint-space servo properties and the initial angles, on the assembled multibody.
         let damping = servo.back_emf_damping() + t.joint_damping;
+        let handles_ok = handles.is_empty() || handles.len() == joints.len();
+        if !handles_ok {
+            return Err(SimError::Stance("multibody joints missing".into()));
+        }
         if let Some((mb, _)) = handles.first().and_then(|h| world.multibody_joints.get(*h)) {
             let ndofs = mb.ndofs();
             let mut disp = vec![0.0; ndofs];
@@ -490,6 +527,7 @@ impl Hexapod {
             robot: robot.clone(),
             config,
             servo,
+            joint_damping: damping,
             world,
             body,
             tibiae,
@@ -637,7 +675,12 @@ impl Hexapod {
             let duty = self.servo.duty(j.goal_units, j.angle);
             self.joints[k].duty = duty;
             current += self.servo.supply_current(duty, j.omega);
-            let tau = self.servo.stall_torque * duty;
+            let mut tau = self.servo.stall_torque * duty;
+            if self.config.joints == JointModel::Impulse {
+                // Implicit in the multibody; explicit here.
+                tau -= self.joint_damping * j.omega
+                    + self.servo.gear_friction * (j.omega / 0.05).tanh();
+            }
             let axis_w = *self.world.bodies[j.parent].rotation() * j.axis_local;
             self.world.bodies[j.child].add_torque(axis_w * tau, false);
             self.world.bodies[j.parent].add_torque(axis_w * -tau, false);

@@ -204,3 +204,29 @@ fn issue3_telemetry_rate_drops_gaps_quantisation() {
     assert!((t.ground_truth.len() as i64 - 100).abs() <= 1);
     assert!((t.bus_current.len() as i64 - 100).abs() <= 1);
 }
+
+#[test]
+fn issue3_impulse_joint_model_agrees_with_multibody_at_small_step() {
+    use terrastride_sim::hexapod::JointModel;
+    let robot = RobotDescription::phantomx();
+    let run = |joints: JointModel, dt_s: f64| {
+        let cfg = SimConfig {
+            dt_s,
+            joints,
+            ..SimConfig::default()
+        };
+        let mut sim = Hexapod::new(&robot, Terrain::builtin("concrete").unwrap(), cfg).unwrap();
+        let mut cpg = TripodCpg::new(&robot, params(), GaitBounds::for_robot(&robot)).unwrap();
+        drive(&mut sim, &mut cpg, 0.01, 1.5, |_, _| {}).unwrap();
+        (sim.body_position_in_world(), sim.stats())
+    };
+    let (pm, sm) = run(JointModel::Multibody, 1e-3);
+    let (pi, si) = run(JointModel::Impulse, 2.5e-4);
+    assert!(si.min_up_z > 0.99 && sm.min_up_z > 0.99);
+    // Same robot, same gait: within a few millimetres after 1.5 s.
+    let d = ((pm[0] - pi[0]).powi(2) + (pm[1] - pi[1]).powi(2)).sqrt();
+    assert!(d < 0.01, "multibody {pm:?} vs impulse {pi:?}");
+    let im = sm.charge_as / sm.duration_s;
+    let ii = si.charge_as / si.duration_s;
+    assert!((im - ii).abs() < 0.05 * im, "{im} A vs {ii} A");
+}
