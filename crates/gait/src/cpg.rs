@@ -90,30 +90,9 @@ impl GaitBounds {
     }
 }
 
-/// A section of a leg's gait phase (DESIGN.md §3.1).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Section {
-    /// ψ ∈ [0°, 90°): the foot rises and swings forward.
-    Lift,
-    /// ψ ∈ [90°, 180°): the foot comes down, still swinging forward.
-    Lower,
-    /// ψ ∈ [180°, 360°): the foot is on the ground and sweeps backward.
-    Support,
-}
-
-impl Section {
-    /// The section of a leg phase given in cycles ([0, 1)).
-    pub fn of_phase(psi: f64) -> Section {
-        if psi < 0.25 {
-            Section::Lift
-        } else if psi < 0.5 {
-            Section::Lower
-        } else {
-            Section::Support
-        }
-    }
-}
+/// A section of a leg's gait phase (DESIGN.md §3.1): the core's definition, so the CPG's
+/// sections and the binner's can never disagree.
+pub use terrastride_core::phase::Section;
 
 /// The reference phase of the gait: cycle index and phase within it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -235,7 +214,8 @@ impl TripodCpg {
 
     /// Section leg `leg` is in.
     pub fn leg_section(&self, leg: usize) -> Section {
-        Section::of_phase(self.leg_psi(leg))
+        // ψ is in cycles; a non-finite ψ (never produced by the CPG) counts as support.
+        Section::of(self.leg_psi(leg) * 360.0).unwrap_or(Section::Support)
     }
 
     /// Phase offset of leg `leg` relative to the reference, in cycles (0 or ½ for a tripod).
