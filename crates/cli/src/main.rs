@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod experiments;
 mod fit;
 mod scan;
 mod walk;
@@ -22,6 +23,15 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Reproduce the paper's experiments on the simulator (four terrains, both objectives,
+    /// five seeds) into a report with tables and figures. Takes a few minutes.
+    Reproduce(experiments::ReproduceArgs),
+    /// Characterise a terrain: sweeps of leg height and stride with Table 2-style trends.
+    Characterise(experiments::CharacteriseArgs),
+    /// Adapt the gait online with the Dual EKF on a simulated terrain and report %c_T.
+    Adapt(experiments::AdaptArgs),
+    /// Find the best fixed gait on a terrain by cost of transport.
+    Optimum(experiments::OptimumArgs),
     /// Fit the power-law terrain models to characterisation data and solve the gait problem.
     Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
@@ -34,6 +44,10 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Reproduce(args) => experiments::reproduce(&args),
+        Command::Characterise(args) => experiments::characterise(&args),
+        Command::Adapt(args) => experiments::adapt(&args),
+        Command::Optimum(args) => experiments::optimum(&args),
         Command::Fit(args) => fit::run(&args),
         Command::Scan(args) => scan::run(&args),
         Command::Walk(args) => walk::run(&args),

@@ -25,8 +25,14 @@
 //! # Changing parameters without a jump
 //! [`TripodCpg::set_params`] may be called at any time. The frequency acts at once (φ stays
 //! continuous, only its rate changes). L_H and S_L are latched per leg at the start of each
-//! of its sections, and every section starts from the offset where the previous one ended,
-//! so the foot targets — and hence the joint goals — are continuous whatever the calls.
+//! of its *cycles* (the start of lift, ψ = 0) and hold for the whole cycle, and every section
+//! starts from the offset where the previous one ended, so the foot targets — and hence the
+//! joint goals — are continuous whatever the calls.
+//!
+//! Latching per leg cycle is what lets an adapter attribute a cycle's characteristics to one
+//! set of parameters: parameters set before reference phase `k − ½` govern every leg's cycle
+//! `k` (a leg at offset ½ starts its cycle `k` at φ = k − ½; see
+//! [`TripodCpg::first_cycle_governed_by_new_params`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -110,6 +116,8 @@ struct LegState {
     u_start: f64,
     a_target: f64,
     height: f64,
+    /// S_L latched at the start of the leg's current cycle, m.
+    cycle_stride_m: f64,
     u: f64,
     h: f64,
 }
@@ -152,6 +160,7 @@ impl TripodCpg {
                     u_start: 0.0,
                     a_target: 0.25 * params.stride_m,
                     height: params.leg_height_m,
+                    cycle_stride_m: params.stride_m,
                     u: 0.0,
                     h: 0.0,
                 }
@@ -177,6 +186,24 @@ impl TripodCpg {
         self.bounds.check(&params)?;
         self.params = params;
         Ok(())
+    }
+
+    /// The first reference cycle whose every leg cycle walks parameters set now.
+    ///
+    /// Leg cycle `k` of a leg at offset `o` cycles starts at reference phase `k − o`
+    /// (binner convention, `terrastride_core::binner`), and latches L_H and S_L there; so
+    /// parameters set at total reference phase `φ` govern all legs from the first `k` with
+    /// `k − o_max ≥ φ`. (The frequency acts at once, independent of this.)
+    pub fn first_cycle_governed_by_new_params(&self) -> u64 {
+        let o_max = self
+            .legs
+            .iter()
+            .map(|l| l.offset_cycles.rem_euclid(1.0))
+            .fold(0.0_f64, f64::max);
+        let turns = self.cycle as f64 + self.phase;
+        // Smallest integer k with k ≥ turns + o_max; a leg exactly at its start has latched.
+        let k = (turns + o_max).floor() as u64;
+        if (k as f64) < turns + o_max { k + 1 } else { k }
     }
 
     /// The parameters last set.
@@ -256,16 +283,19 @@ impl TripodCpg {
             let swing = psi < 0.5;
             if swing != leg.swing {
                 // Section boundary: start from where the previous section ends (its value at
-                // the boundary, so the continuous-time trajectory is continuous), then latch
-                // the parameters for the new section.
+                // the boundary, so the continuous-time trajectory is continuous). A new leg
+                // cycle (entering swing) latches the parameters for the whole cycle.
                 leg.u_start = if leg.swing {
                     leg.a_target
                 } else {
                     -leg.a_target
                 };
                 leg.swing = swing;
-                leg.a_target = 0.25 * p.stride_m;
-                leg.height = p.leg_height_m;
+                if swing {
+                    leg.cycle_stride_m = p.stride_m;
+                    leg.height = p.leg_height_m;
+                }
+                leg.a_target = 0.25 * leg.cycle_stride_m;
             }
             if swing {
                 let s = psi / 0.5;

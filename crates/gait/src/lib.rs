@@ -7,6 +7,7 @@
 //! | [`robot`] | robot description from TOML (legs, joints, limits, servo type); PhantomX built in |
 //! | [`kinematics`] | analytic 3-DoF leg FK/IK |
 //! | [`cpg`] | alternating-tripod CPG with L_H, S_L and frequency changeable every cycle, exact phase, workspace → S_L bound |
+//! | [`controller`] | the closed loop of the paper's Fig. 4: phase, characteristics, Dual EKF, CPG, energy per cycle |
 //! | [`plant`] | the `Plant` trait (send goals, receive telemetry) and the control loop written once |
 //!
 //! Units are SI throughout (m, rad, kg, N·m, A, s); millimetres appear only in user interfaces.
@@ -30,6 +31,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod controller;
 pub mod cpg;
 pub mod error;
 pub mod kinematics;

@@ -5,6 +5,8 @@
 //! sensor is fitted, and ground truth where there is any (a simulator, a total station). The
 //! control loop ([`drive`]) is written once against this trait.
 
+use std::ops::ControlFlow;
+
 use serde::{Deserialize, Serialize};
 use terrastride_core::telemetry::ServoSample;
 
@@ -124,6 +126,22 @@ pub fn drive<P: Plant>(
     duration_s: f64,
     mut on_tick: impl FnMut(&mut TripodCpg, &Telemetry),
 ) -> Result<(), DriveError<P::Error>> {
+    drive_until(plant, cpg, control_period_s, duration_s, |cpg, _, t| {
+        on_tick(cpg, t);
+        ControlFlow::Continue(())
+    })
+    .map(|_| ())
+}
+
+/// [`drive`], stopped early when `on_tick(cpg, now_s, telemetry)` breaks; `now_s` is the
+/// plant time at the end of the tick. Returns the ticks run.
+pub fn drive_until<P: Plant>(
+    plant: &mut P,
+    cpg: &mut TripodCpg,
+    control_period_s: f64,
+    max_duration_s: f64,
+    mut on_tick: impl FnMut(&mut TripodCpg, f64, &Telemetry) -> ControlFlow<()>,
+) -> Result<u64, DriveError<P::Error>> {
     let mut telemetry = Telemetry::default();
     let start = plant.time_s();
     let period = if control_period_s.is_finite() && control_period_s > 0.0 {
@@ -131,7 +149,7 @@ pub fn drive<P: Plant>(
     } else {
         0.01
     };
-    let ticks = (duration_s.max(0.0) / period).round() as u64;
+    let ticks = (max_duration_s.max(0.0) / period).round() as u64;
     for k in 0..ticks {
         let now = start + k as f64 * period;
         let goals = JointGoals {
@@ -140,11 +158,14 @@ pub fn drive<P: Plant>(
         };
         plant.send_goals(&goals).map_err(DriveError::Plant)?;
         telemetry.clear();
+        let end = start + (k + 1) as f64 * period;
         plant
-            .receive(start + (k + 1) as f64 * period, &mut telemetry)
+            .receive(end, &mut telemetry)
             .map_err(DriveError::Plant)?;
         cpg.advance(period);
-        on_tick(cpg, &telemetry);
+        if on_tick(cpg, end, &telemetry).is_break() {
+            return Ok(k + 1);
+        }
     }
-    Ok(())
+    Ok(ticks)
 }

@@ -23,8 +23,12 @@
 //! the servo's 1024 units and loads to the AX-12A Present Load register (10 bits + direction),
 //! filled with the output torque (or the PWM drive, [`LoadReading`]) as a fraction of stall.
 //! Ground truth (pose, velocity, per-foot slip and sinkage, bus current) is sampled at
-//! `ground_truth_period_s`; the bus current also at `current_period_s` as a current sensor
-//! would (1 mA resolution).
+//! `ground_truth_period_s`; the bus current also at `current_period_s` as an averaging
+//! current sensor would: each reading is the mean current since the previous one (1 mA
+//! resolution). The instantaneous current of the servo model chatters from step to step (the
+//! P controller's duty flips around the compliance margin), so point samples at 100 Hz alias:
+//! their mean jumped between 1.7 A and 3.0 A on the same steady walk as the sampling instant
+//! drifted by one physics step.
 
 use rapier3d_f64::prelude::*;
 use terrastride_core::telemetry::{JointRole, ServoSample};
@@ -299,6 +303,12 @@ pub struct Hexapod {
     counters: TelemetryCounters,
     next_gt_s: f64,
     next_current_s: f64,
+    /// Charge and time since the last current reading, A·s and s.
+    current_window: (f64, f64),
+    /// Current readings emitted (their schedule is `k · current_period_s`, not a running sum).
+    current_readings: u64,
+    /// Ground-truth samples emitted.
+    truth_samples: u64,
     bus_current_a: f64,
     stats: RunStats,
 }
@@ -546,6 +556,9 @@ impl Hexapod {
             counters: TelemetryCounters::default(),
             next_gt_s: 0.0,
             next_current_s: 0.0,
+            current_window: (0.0, 0.0),
+            current_readings: 0,
+            truth_samples: 0,
             bus_current_a: 0.0,
             stats: RunStats::default(),
         };
@@ -712,8 +725,10 @@ impl Hexapod {
             }
         }
         self.world.step();
-        self.time_s += dt;
         self.step += 1;
+        // From the step count, not by accumulation: a sum of 1 ms steps drifts until the
+        // clock lands one step off the controller's ticks.
+        self.time_s = self.step as f64 * dt;
         self.read_joints();
 
         let body = &self.world.bodies[self.body];
@@ -846,15 +861,25 @@ impl Plant for Hexapod {
         while self.time_s + 0.5 * self.config.dt_s < until_s {
             self.step()?;
             self.poll();
+            self.current_window.0 += self.bus_current_a * self.config.dt_s;
+            self.current_window.1 += self.config.dt_s;
             if self.time_s + 1e-12 >= self.next_gt_s {
-                self.next_gt_s += self.config.ground_truth_period_s;
+                self.truth_samples += 1;
+                self.next_gt_s = self.truth_samples as f64 * self.config.ground_truth_period_s;
                 telemetry.ground_truth.push(self.ground_truth());
             }
             if self.time_s + 1e-12 >= self.next_current_s {
-                self.next_current_s += self.config.current_period_s;
+                self.current_readings += 1;
+                self.next_current_s = self.current_readings as f64 * self.config.current_period_s;
+                let (charge, span) = std::mem::take(&mut self.current_window);
+                let mean = if span > 0.0 {
+                    charge / span
+                } else {
+                    self.bus_current_a
+                };
                 telemetry.bus_current.push(CurrentSample {
                     time_s: self.time_s,
-                    bus_current_a: (self.bus_current_a * 1000.0).round() / 1000.0,
+                    bus_current_a: (mean * 1000.0).round() / 1000.0,
                 });
             }
         }

@@ -1,0 +1,582 @@
+//! `terrastride characterise | adapt | optimum | reproduce`: the paper's experiments on the
+//! simulator. Millimetres at this edge (as the paper gives L_H and S_L); SI inside.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use rayon::prelude::*;
+use terrastride_core::characteristics::Characteristic;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::robot::RobotDescription;
+use terrastride_lab::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
+use terrastride_lab::experiments::{
+    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, best_point,
+    characterise_report, measure_gait, optimum_grid, optimum_point, optimum_refinement,
+    sweep_trials,
+};
+use terrastride_sim::terrain::Terrain;
+
+/// Which objective, on the command line.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObjectiveArg {
+    /// The paper's: the sum of the three characteristics, each relative to its initial mean.
+    Torque,
+    /// The measured cost of transport of every cycle.
+    Cot,
+}
+
+impl From<ObjectiveArg> for ObjectiveKind {
+    fn from(o: ObjectiveArg) -> Self {
+        match o {
+            ObjectiveArg::Torque => ObjectiveKind::Torque,
+            ObjectiveArg::Cot => ObjectiveKind::Cot,
+        }
+    }
+}
+
+/// The terrain to walk on.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TerrainArgs {
+    /// Built-in terrain: concrete, carpet, grass or mulch.
+    #[arg(
+        long,
+        conflicts_with = "terrain_file",
+        required_unless_present = "terrain_file"
+    )]
+    pub terrain: Option<String>,
+    /// Terrain (or course) TOML file.
+    #[arg(long, value_name = "PATH")]
+    pub terrain_file: Option<PathBuf>,
+}
+
+impl TerrainArgs {
+    fn load(&self) -> anyhow::Result<Terrain> {
+        Ok(match (&self.terrain, &self.terrain_file) {
+            (Some(name), None) => Terrain::builtin(name)?,
+            (None, Some(path)) => Terrain::from_file(path)?,
+            _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
+        })
+    }
+}
+
+fn print_or_pipe(r: std::io::Result<()>) -> anyhow::Result<()> {
+    match r {
+        // A closed pipe (`| head`) is not an error of the run.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
+}
+
+fn bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::new(len);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b
+}
+
+fn check_params(p: &GaitParams) -> anyhow::Result<()> {
+    let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
+    if let Err(e) = bounds.check(p) {
+        bail!(
+            "{e}; bounds: leg height {:.0}–{:.0} mm, stride {:.0}–{:.1} mm",
+            bounds.leg_height_m[0] * 1e3,
+            bounds.leg_height_m[1] * 1e3,
+            bounds.stride_m[0] * 1e3,
+            bounds.stride_m[1] * 1e3,
+        );
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// adapt
+// ---------------------------------------------------------------------------------------------
+
+/// Adapt the gait online on a simulated terrain (paper §4.3) and report %c_T (Eq. 3).
+///
+/// Walks the initial gait for a window, adapts leg height and stride length with the Dual
+/// EKF until it converges, then walks the adapted gait for a window.
+#[derive(clap::Args, Debug)]
+pub struct AdaptArgs {
+    #[command(flatten)]
+    terrain: TerrainArgs,
+    /// What to minimise.
+    #[arg(long, value_enum, default_value_t = ObjectiveArg::Cot)]
+    objective: ObjectiveArg,
+    /// Initial leg height L_H, mm.
+    #[arg(long, value_name = "MM", default_value_t = 35.0)]
+    leg_height: f64,
+    /// Initial stride length S_L, mm.
+    #[arg(long, value_name = "MM", default_value_t = 80.0)]
+    stride: f64,
+    /// Step frequency, Hz (held constant).
+    #[arg(long, value_name = "HZ", default_value_t = 1.0)]
+    frequency: f64,
+    /// Longest adaptation, s (the trial walks the filter's gait then, converged or not).
+    #[arg(long, value_name = "S", default_value_t = 45.0)]
+    duration: f64,
+    /// Cycles in the initial and the adapted window.
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    window_cycles: u32,
+    /// Seed of every random element.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seed: u64,
+    /// Print the full report (with the per-cycle trajectory) as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `adapt`.
+pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
+    let terrain = args.terrain.load()?;
+    let mut spec = AdaptSpec::new(args.objective.into());
+    spec.initial = GaitParams {
+        leg_height_m: args.leg_height * 1e-3,
+        stride_m: args.stride * 1e-3,
+        frequency_hz: args.frequency,
+    };
+    check_params(&spec.initial)?;
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        bail!("--duration must be in (0, 3600] s, got {}", args.duration);
+    }
+    spec.max_adapt_cycles = (args.duration * args.frequency).ceil().max(1.0) as u32;
+    spec.min_adapt_cycles = spec.min_adapt_cycles.min(spec.max_adapt_cycles);
+    spec.initial_cycles = args.window_cycles;
+    spec.adapted_cycles = args.window_cycles;
+    let b = bar(
+        1000,
+        "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
+    );
+    let name = terrain.name.clone();
+    let report = terrastride_lab::sim::adapt_observed(
+        terrain,
+        args.seed,
+        &spec,
+        &mut terrastride_lab::adapt::NoObserver,
+        |f| b.set_position((f * 1000.0) as u64),
+    )?;
+    b.finish_and_clear();
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
+    } else {
+        print_adapt(&mut out, &name, args.seed, &report)
+    })
+}
+
+fn print_adapt(
+    out: &mut impl Write,
+    terrain: &str,
+    seed: u64,
+    r: &AdaptReport,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "adapt on {terrain}, objective {}, seed {seed}",
+        r.objective.name()
+    )?;
+    writeln!(
+        out,
+        "{:<10} {:>8} {:>8} {:>10} {:>10} {:>8}  cycles",
+        "window", "L_H mm", "S_L mm", "current A", "speed m/s", "c_T"
+    )?;
+    for (name, w) in [("initial", &r.initial), ("adapted", &r.adapted)] {
+        writeln!(
+            out,
+            "{:<10} {:>8.1} {:>8.1} {:>10.3} {:>10.4} {:>8.3}  {}–{}",
+            name,
+            w.leg_height_mm,
+            w.stride_mm,
+            w.current_a,
+            w.speed_mps,
+            w.cost_of_transport,
+            w.cycles[0],
+            w.cycles[1] - 1
+        )?;
+    }
+    writeln!(out, "%c_T (Eq. 3)  {:.1} %", r.percent_cot)?;
+    match r.convergence_time_s {
+        Some(t) => writeln!(
+            out,
+            "converged     after {t:.1} s ({} filter updates; adapted for {:.1} s)",
+            r.adapt_cycles, r.adaptation_time_s
+        )?,
+        None => writeln!(
+            out,
+            "converged     no, within {:.1} s ({} filter updates); walked the filter's last nominal gait",
+            r.adaptation_time_s, r.adapt_cycles
+        )?,
+    }
+    if let Some(w) = &r.torque_weights {
+        writeln!(
+            out,
+            "torque weights slippage {:.4} N·m, sinkage {:.3} 1/(N·m), resistance {:.3} 1/(N·m)",
+            w.slippage, w.sinkage, w.resistance
+        )?;
+    }
+    if !r.filter_events.is_empty() {
+        let ev: Vec<String> = r
+            .filter_events
+            .iter()
+            .map(|(n, k)| format!("{n} ×{k}"))
+            .collect();
+        writeln!(out, "filter events {}", ev.join(", "))?;
+    }
+    writeln!(out)?;
+    writeln!(
+        out,
+        "cycle  t s     stage    L_H mm  S_L mm  resist N·m  slipp 1/(N·m)  sink N·m   c_T"
+    )?;
+    let o = |v: Option<f64>, p: usize| v.map_or("—".to_string(), |v| format!("{v:.p$}"));
+    for p in &r.trajectory {
+        writeln!(
+            out,
+            "{:>5} {:>6.1}  {:<8} {:>6.1} {:>7.1} {:>11} {:>14} {:>9} {:>6}",
+            p.cycle,
+            p.time_s,
+            format!("{:?}", p.stage).to_lowercase(),
+            p.leg_height_mm,
+            p.stride_mm,
+            o(p.characteristics.resistance, 4),
+            o(p.characteristics.slippage, 2),
+            o(p.characteristics.sinkage, 4),
+            o(p.cost_of_transport, 2)
+        )?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// characterise
+// ---------------------------------------------------------------------------------------------
+
+fn parse_list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .with_context(|| format!("{what}: '{x}' is not a number (mm)"))
+        })
+        .collect()
+}
+
+/// Characterise a terrain (paper §4.2): trials at constant S_L with varying L_H and at
+/// constant L_H with varying S_L, with a Table 2-style verdict of the trends.
+#[derive(clap::Args, Debug)]
+pub struct CharacteriseArgs {
+    #[command(flatten)]
+    terrain: TerrainArgs,
+    /// Leg heights of the constant-stride sweep, mm, comma-separated.
+    #[arg(long, value_name = "MM,...", default_value = "20,30,40,50")]
+    leg_heights: String,
+    /// The constant stride of that sweep, mm.
+    #[arg(long, value_name = "MM", default_value_t = 120.0)]
+    fixed_stride: f64,
+    /// Strides of the constant-leg-height sweep, mm, comma-separated.
+    #[arg(long, value_name = "MM,...", default_value = "60,100,140,180")]
+    strides: String,
+    /// The constant leg height of that sweep, mm.
+    #[arg(long, value_name = "MM", default_value_t = 30.0)]
+    fixed_leg_height: f64,
+    /// Measured cycles per trial.
+    #[arg(long, value_name = "N", default_value_t = 6)]
+    cycles: u32,
+    /// Seed.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `characterise`.
+pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
+    let terrain = args.terrain.load()?;
+    let spec = CharacteriseSpec {
+        leg_heights_mm: parse_list(&args.leg_heights, "--leg-heights")?,
+        fixed_stride_mm: args.fixed_stride,
+        strides_mm: parse_list(&args.strides, "--strides")?,
+        fixed_leg_height_mm: args.fixed_leg_height,
+        frequency_hz: 1.0,
+        cycles: args.cycles,
+    };
+    if args.cycles < 2 || args.cycles > 600 {
+        bail!("--cycles must be in 2..=600, got {}", args.cycles);
+    }
+    let trials = sweep_trials(&spec);
+    for (_, _, p) in &trials {
+        check_params(p)?;
+    }
+    let b = bar(
+        trials.len() as u64,
+        "characterising {bar:40} {pos}/{len} trials, eta {eta}",
+    );
+    let done: Vec<SweepTrial> = trials
+        .par_iter()
+        .map(|&(sweep, value_mm, p)| {
+            let report = measure_gait(&terrain, args.seed, p, spec.cycles)?;
+            b.inc(1);
+            Ok(SweepTrial {
+                sweep,
+                value_mm,
+                report,
+            })
+        })
+        .collect::<Result<_, terrastride_lab::LabError>>()?;
+    b.finish_and_clear();
+    let report = characterise_report(&terrain.name, args.seed, &spec, done);
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
+    } else {
+        print_characterise(&mut out, &report)
+    })
+}
+
+fn print_characterise(out: &mut impl Write, r: &CharacteriseReport) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "characterise {} ({} terrain), seed {}, {} cycles per trial",
+        r.terrain, r.class, r.seed, r.spec.cycles
+    )?;
+    writeln!(
+        out,
+        "{:<18} {:<30} {:<30} {:<30} {:>9} {:>9} {:>7}",
+        "gait mm",
+        "resistance N·m ± sd (n, samples)",
+        "slippage 1/(N·m) ± sd",
+        "sinkage N·m ± sd",
+        "current A",
+        "speed m/s",
+        "c_T"
+    )?;
+    for t in &r.trials {
+        let cell = |c: Characteristic| {
+            t.report.summary.get(c).map_or("—".to_string(), |s| {
+                format!("{:.4} ± {:.4} ({}, {})", s.mean, s.sd, s.cycles, s.samples)
+            })
+        };
+        writeln!(
+            out,
+            "{:<18} {:<30} {:<30} {:<30} {:>9.3} {:>9.4} {:>7.2}",
+            format!(
+                "L_H {:.0}, S_L {:.0}",
+                t.report.window.leg_height_mm, t.report.window.stride_mm
+            ),
+            cell(Characteristic::Resistance),
+            cell(Characteristic::Slippage),
+            cell(Characteristic::Sinkage),
+            t.report.window.current_a,
+            t.report.window.speed_mps,
+            t.report.window.cost_of_transport
+        )?;
+    }
+    writeln!(out)?;
+    writeln!(
+        out,
+        "trends (change beyond {:.0} % of the sweep mean):",
+        100.0 * terrastride_lab::experiments::TREND_THRESHOLD
+    )?;
+    for (sweep, c, t) in &r.trends {
+        writeln!(
+            out,
+            "  {:<14} {:<11} {}",
+            match sweep {
+                terrastride_lab::experiments::Sweep::LegHeight => "increased L_H",
+                terrastride_lab::experiments::Sweep::Stride => "increased S_L",
+            },
+            c.name(),
+            t.map_or("—", |t| t.describe())
+        )?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// optimum
+// ---------------------------------------------------------------------------------------------
+
+/// Find the best fixed gait on a terrain by cost of transport: a 4 × 4 grid over the bounds,
+/// then a refinement around the best — the yardstick for an adapted gait.
+#[derive(clap::Args, Debug)]
+pub struct OptimumArgs {
+    #[command(flatten)]
+    terrain: TerrainArgs,
+    /// Measured cycles per gait.
+    #[arg(long, value_name = "N", default_value_t = 6)]
+    cycles: u32,
+    /// Seed.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `optimum`.
+pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
+    let terrain = args.terrain.load()?;
+    if args.cycles < 2 || args.cycles > 600 {
+        bail!("--cycles must be in 2..=600, got {}", args.cycles);
+    }
+    let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
+    let grid = optimum_grid(&bounds, 1.0);
+    let b = bar(
+        grid.len() as u64 + 4,
+        "searching {bar:40} {pos}/{len} gaits, eta {eta}",
+    );
+    let walk = |p: &GaitParams| -> Result<_, terrastride_lab::LabError> {
+        let r = measure_gait(&terrain, args.seed, *p, args.cycles)?;
+        b.inc(1);
+        Ok(optimum_point(&r))
+    };
+    let mut points: Vec<_> = grid.par_iter().map(walk).collect::<Result<_, _>>()?;
+    let best = best_point(&points).context("no gait of the grid moved the robot forward")?;
+    let refine = optimum_refinement(
+        &bounds,
+        &GaitParams {
+            leg_height_m: best.leg_height_mm * 1e-3,
+            stride_m: best.stride_mm * 1e-3,
+            frequency_hz: 1.0,
+        },
+    );
+    b.set_length(grid.len() as u64 + refine.len() as u64);
+    let more: Vec<_> = refine.par_iter().map(walk).collect::<Result<_, _>>()?;
+    points.extend(more);
+    b.finish_and_clear();
+    let best = best_point(&points).context("no gait moved the robot forward")?;
+    let report = OptimumReport {
+        terrain: terrain.name.clone(),
+        seed: args.seed,
+        points,
+        best,
+    };
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
+    } else {
+        (|| {
+            writeln!(
+                out,
+                "optimum on {}, seed {}, {} cycles per gait",
+                report.terrain, report.seed, args.cycles
+            )?;
+            writeln!(
+                out,
+                "{:>8} {:>8} {:>10} {:>10} {:>8}",
+                "L_H mm", "S_L mm", "current A", "speed m/s", "c_T"
+            )?;
+            for p in &report.points {
+                writeln!(
+                    out,
+                    "{:>8.1} {:>8.1} {:>10.3} {:>10.4} {:>8.3}",
+                    p.leg_height_mm, p.stride_mm, p.current_a, p.speed_mps, p.cost_of_transport
+                )?;
+            }
+            writeln!(
+                out,
+                "best: L_H {:.1} mm, S_L {:.1} mm, c_T {:.3}",
+                report.best.leg_height_mm, report.best.stride_mm, report.best.cost_of_transport
+            )
+        })()
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// reproduce
+// ---------------------------------------------------------------------------------------------
+
+/// Reproduce the paper's §4–5 on the simulator: characterisation on four terrains, optimum
+/// gaits, adaptation for both objectives over several seeds, Figures 3, 5, 6 and the
+/// trajectories, into DIR/report.md and DIR/report.html.
+#[derive(clap::Args, Debug)]
+pub struct ReproduceArgs {
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "reproduce-report")]
+    out: PathBuf,
+    /// Seeds of the adaptation trials: 1..=N.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    seeds: u64,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_name = "N")]
+    threads: Option<usize>,
+}
+
+/// Run `reproduce`.
+pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
+    if args.seeds == 0 || args.seeds > 100 {
+        bail!("--seeds must be in 1..=100, got {}", args.seeds);
+    }
+    if let Some(n) = args.threads {
+        if n == 0 {
+            bail!("--threads must be ≥ 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting up the worker threads")?;
+    }
+    let spec = terrastride_lab::reproduce::ReproduceSpec {
+        seeds: (1..=args.seeds).collect(),
+        ..Default::default()
+    };
+    eprintln!(
+        "reproduce: {} terrains, seeds 1–{}, both objectives, on {} threads; writing {}",
+        spec.terrains.len(),
+        args.seeds,
+        rayon::current_num_threads(),
+        args.out.display()
+    );
+    let b = bar(
+        1,
+        "{elapsed_precise} {bar:40} {pos}/{len} jobs, eta {eta}  {msg}",
+    );
+    let results = terrastride_lab::reproduce::run(&spec, &|p| {
+        b.set_length(p.total as u64);
+        b.set_position(p.done as u64);
+        b.set_message(p.label);
+    })?;
+    b.finish_and_clear();
+    let files = terrastride_lab::report::write(&results, &args.out)?;
+    let stats = terrastride_lab::report::adapt_stats(&results);
+    let mut out = std::io::stdout().lock();
+    print_or_pipe((|| {
+        writeln!(
+            out,
+            "simulated {:.0} s in {:.0} s wall-clock",
+            results.simulated_s, results.wall_s
+        )?;
+        writeln!(
+            out,
+            "{:<9} {:<7} {:>16} {:>22} {:>22}",
+            "terrain",
+            "obj",
+            "%c_T med/worst",
+            "convergence s med/worst",
+            "over optimum % med/worst"
+        )?;
+        for s in &stats {
+            writeln!(
+                out,
+                "{:<9} {:<7} {:>7.1} / {:<7.1} {:>10.1} / {:<10.1} {:>10.1} / {:<10.1}",
+                s.terrain,
+                s.objective.name(),
+                s.percent_cot.0,
+                s.percent_cot.1,
+                s.convergence_s.0,
+                s.convergence_s.1,
+                s.gap_percent.0,
+                s.gap_percent.1
+            )?;
+        }
+        writeln!(
+            out,
+            "wrote {} files; open {}",
+            files.len(),
+            args.out.join("report.html").display()
+        )
+    })())
+}

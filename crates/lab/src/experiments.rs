@@ -1,0 +1,323 @@
+//! The §4.2 characterisation sweep, its Table 2-style verdicts, and the optimum fixed gait.
+
+use serde::{Deserialize, Serialize};
+use terrastride_core::characteristics::Characteristic;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::robot::RobotDescription;
+use terrastride_sim::terrain::Terrain;
+
+use crate::LabError;
+use crate::fixed::{FixedReport, walk_fixed};
+use crate::sim::hexapod;
+
+/// Terrain class of the paper (§4.2): concrete and carpet are even, grass and mulch uneven.
+pub fn terrain_class(name: &str) -> &'static str {
+    match name {
+        "grass" | "mulch" => "uneven",
+        _ => "even",
+    }
+}
+
+/// What the characterisation sweep walks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CharacteriseSpec {
+    /// Leg heights of the constant-stride sweep, mm.
+    pub leg_heights_mm: Vec<f64>,
+    /// The constant stride of that sweep, mm.
+    pub fixed_stride_mm: f64,
+    /// Strides of the constant-leg-height sweep, mm.
+    pub strides_mm: Vec<f64>,
+    /// The constant leg height of that sweep, mm.
+    pub fixed_leg_height_mm: f64,
+    /// Step frequency, Hz.
+    pub frequency_hz: f64,
+    /// Measured cycles per trial.
+    pub cycles: u32,
+}
+
+impl Default for CharacteriseSpec {
+    /// The paper's four-and-four design, scaled to PhantomX legs (S_L ≤ 195 mm here, where
+    /// the paper's robot reached 500 mm): L_H 20/30/40/50 mm at S_L 120 mm, S_L
+    /// 60/100/140/180 mm at L_H 30 mm, 1 Hz, 6 cycles each.
+    fn default() -> Self {
+        CharacteriseSpec {
+            leg_heights_mm: vec![20.0, 30.0, 40.0, 50.0],
+            fixed_stride_mm: 120.0,
+            strides_mm: vec![60.0, 100.0, 140.0, 180.0],
+            fixed_leg_height_mm: 30.0,
+            frequency_hz: 1.0,
+            cycles: 6,
+        }
+    }
+}
+
+/// Which parameter a sweep varies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sweep {
+    /// L_H varies at constant S_L.
+    LegHeight,
+    /// S_L varies at constant L_H.
+    Stride,
+}
+
+/// One trial of a sweep.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepTrial {
+    /// Which sweep.
+    pub sweep: Sweep,
+    /// The varied parameter's value, mm.
+    pub value_mm: f64,
+    /// The measurement.
+    pub report: FixedReport,
+}
+
+/// The shape of a characteristic along a sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Trend {
+    /// Changes by less than the threshold end to end and at every point.
+    Negligible,
+    /// Rises (end over start beyond the threshold), without an interior dip.
+    Increase,
+    /// Falls.
+    Decrease,
+    /// Falls first, then rises (an interior minimum beyond the threshold on both sides).
+    DecreaseThenIncrease,
+    /// Rises first, then falls.
+    IncreaseThenDecrease,
+}
+
+impl Trend {
+    /// Words for a report.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Trend::Negligible => "negligible change",
+            Trend::Increase => "increase",
+            Trend::Decrease => "decrease",
+            Trend::DecreaseThenIncrease => "initial decrease, then increase",
+            Trend::IncreaseThenDecrease => "initial increase, then decrease",
+        }
+    }
+}
+
+/// Classify `values` (in sweep order) with relative threshold `threshold` (e.g. 0.1 = 10 %
+/// of the mean). An interior extreme counts when it is beyond the threshold from both ends.
+pub fn classify_trend(values: &[f64], threshold: f64) -> Option<Trend> {
+    if values.len() < 2 || values.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / values.len() as f64;
+    let tol = threshold * mean.abs().max(f64::MIN_POSITIVE);
+    let (first, last) = (values[0], values[values.len() - 1]);
+    let (imin, &vmin) = values
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let (imax, &vmax) = values
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    let interior = |i: usize| i > 0 && i + 1 < values.len();
+    if interior(imin) && first - vmin > tol && last - vmin > tol {
+        return Some(Trend::DecreaseThenIncrease);
+    }
+    if interior(imax) && vmax - first > tol && vmax - last > tol {
+        return Some(Trend::IncreaseThenDecrease);
+    }
+    Some(if last - first > tol {
+        Trend::Increase
+    } else if first - last > tol {
+        Trend::Decrease
+    } else {
+        Trend::Negligible
+    })
+}
+
+/// The sweep on one terrain.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CharacteriseReport {
+    /// Terrain.
+    pub terrain: String,
+    /// Class (even / uneven).
+    pub class: String,
+    /// Seed.
+    pub seed: u64,
+    /// What was walked.
+    pub spec: CharacteriseSpec,
+    /// Every trial.
+    pub trials: Vec<SweepTrial>,
+    /// Trend of (sweep, characteristic) on this terrain, 10 % threshold.
+    pub trends: Vec<(Sweep, Characteristic, Option<Trend>)>,
+}
+
+/// Relative threshold of the trend verdicts.
+pub const TREND_THRESHOLD: f64 = 0.10;
+
+/// Trends of every characteristic along both sweeps.
+pub fn trends_of(trials: &[SweepTrial]) -> Vec<(Sweep, Characteristic, Option<Trend>)> {
+    let mut out = Vec::new();
+    for sweep in [Sweep::LegHeight, Sweep::Stride] {
+        for c in Characteristic::ALL {
+            let v: Vec<f64> = trials
+                .iter()
+                .filter(|t| t.sweep == sweep)
+                .filter_map(|t| t.report.summary.get(c).map(|s| s.mean))
+                .collect();
+            out.push((sweep, c, classify_trend(&v, TREND_THRESHOLD)));
+        }
+    }
+    out
+}
+
+/// The trials of the sweep, in order (for running them in parallel).
+pub fn sweep_trials(spec: &CharacteriseSpec) -> Vec<(Sweep, f64, GaitParams)> {
+    let f = spec.frequency_hz;
+    let mut v = Vec::new();
+    for &lh in &spec.leg_heights_mm {
+        v.push((
+            Sweep::LegHeight,
+            lh,
+            GaitParams {
+                leg_height_m: lh * 1e-3,
+                stride_m: spec.fixed_stride_mm * 1e-3,
+                frequency_hz: f,
+            },
+        ));
+    }
+    for &sl in &spec.strides_mm {
+        v.push((
+            Sweep::Stride,
+            sl,
+            GaitParams {
+                leg_height_m: spec.fixed_leg_height_mm * 1e-3,
+                stride_m: sl * 1e-3,
+                frequency_hz: f,
+            },
+        ));
+    }
+    v
+}
+
+/// One fixed-gait measurement on the simulator: 0.5 s settling, cycle 1 skipped.
+pub fn measure_gait(
+    terrain: &Terrain,
+    seed: u64,
+    params: GaitParams,
+    cycles: u32,
+) -> Result<FixedReport, LabError> {
+    let robot = RobotDescription::phantomx();
+    let mut plant = hexapod(terrain.clone(), seed)?;
+    walk_fixed(&mut plant, &robot, params, 0.5, 2, cycles)
+}
+
+/// Assemble a report from trials run in `sweep_trials` order.
+pub fn characterise_report(
+    terrain: &str,
+    seed: u64,
+    spec: &CharacteriseSpec,
+    trials: Vec<SweepTrial>,
+) -> CharacteriseReport {
+    CharacteriseReport {
+        terrain: terrain.to_string(),
+        class: terrain_class(terrain).to_string(),
+        seed,
+        spec: spec.clone(),
+        trends: trends_of(&trials),
+        trials,
+    }
+}
+
+/// One point of the optimum search.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptimumPoint {
+    /// L_H, mm.
+    pub leg_height_mm: f64,
+    /// S_L, mm.
+    pub stride_mm: f64,
+    /// Measured c_T (Eq. 2).
+    pub cost_of_transport: f64,
+    /// Mean current, A.
+    pub current_a: f64,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+}
+
+/// The best fixed gait on a terrain.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptimumReport {
+    /// Terrain.
+    pub terrain: String,
+    /// Seed.
+    pub seed: u64,
+    /// Every gait walked, grid then refinement.
+    pub points: Vec<OptimumPoint>,
+    /// The lowest c_T found.
+    pub best: OptimumPoint,
+}
+
+/// The coarse grid of the optimum search: L_H 20/30/40/50 mm × S_L at 40, 60, 80 and 100 %
+/// of the S_L range's top (the c_T falls steeply at short strides, which are never optimal).
+pub fn optimum_grid(bounds: &GaitBounds, frequency_hz: f64) -> Vec<GaitParams> {
+    let lhs: [f64; 4] = [0.020, 0.030, 0.040, 0.050];
+    let top = bounds.stride_m[1];
+    let sls = [0.4 * top, 0.6 * top, 0.8 * top, top];
+    let mut v = Vec::new();
+    for &lh in &lhs {
+        for &sl in &sls {
+            v.push(GaitParams {
+                leg_height_m: lh.clamp(bounds.leg_height_m[0], bounds.leg_height_m[1]),
+                stride_m: sl.clamp(bounds.stride_m[0], bounds.stride_m[1]),
+                frequency_hz,
+            });
+        }
+    }
+    v
+}
+
+/// The refinement around the best grid point: ±5 mm L_H and −10 % of the top S_L (and
+/// +10 % where that stays inside), clamped to the bounds, without repeats.
+pub fn optimum_refinement(bounds: &GaitBounds, best: &GaitParams) -> Vec<GaitParams> {
+    let top = bounds.stride_m[1];
+    let mut v: Vec<GaitParams> = Vec::new();
+    for (dl, ds) in [
+        (-0.005, 0.0),
+        (0.005, 0.0),
+        (0.0, -0.1 * top),
+        (0.0, 0.1 * top),
+    ] {
+        let p = GaitParams {
+            leg_height_m: (best.leg_height_m + dl)
+                .clamp(bounds.leg_height_m[0], bounds.leg_height_m[1]),
+            stride_m: (best.stride_m + ds).clamp(bounds.stride_m[0], bounds.stride_m[1]),
+            frequency_hz: best.frequency_hz,
+        };
+        let same = |a: &GaitParams| {
+            (a.leg_height_m - p.leg_height_m).abs() < 1e-9 && (a.stride_m - p.stride_m).abs() < 1e-9
+        };
+        if !same(best) && !v.iter().any(same) {
+            v.push(p);
+        }
+    }
+    v
+}
+
+/// The point of a measurement.
+pub fn optimum_point(r: &FixedReport) -> OptimumPoint {
+    OptimumPoint {
+        leg_height_mm: r.window.leg_height_mm,
+        stride_mm: r.window.stride_mm,
+        cost_of_transport: r.window.cost_of_transport,
+        current_a: r.window.current_a,
+        speed_mps: r.window.speed_mps,
+    }
+}
+
+/// The lowest-c_T point (`None` for none).
+pub fn best_point(points: &[OptimumPoint]) -> Option<OptimumPoint> {
+    points
+        .iter()
+        .filter(|p| p.cost_of_transport.is_finite())
+        .min_by(|a, b| a.cost_of_transport.total_cmp(&b.cost_of_transport))
+        .cloned()
+}
