@@ -15,6 +15,7 @@ use terrastride_lab::experiments::{
     characterise_report, measure_gait, optimum_grid, optimum_point, optimum_refinement,
     sweep_trials,
 };
+use terrastride_lab::record::{LOG_VERSION, LogHeader, McapRecorder};
 use terrastride_sim::terrain::Terrain;
 
 /// Which objective, on the command line.
@@ -127,6 +128,11 @@ pub struct AdaptArgs {
     /// Print the full report (with the per-cycle trajectory) as JSON.
     #[arg(long)]
     json: bool,
+    /// Record every stream (telemetry, ground truth, goals, cycles with characteristics and
+    /// gait parameters, frame transforms) to this MCAP file (must not exist); open it in
+    /// Foxglove, or replay it with `terrastride replay FILE.mcap`.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 /// Run `adapt`.
@@ -146,18 +152,37 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     spec.min_adapt_cycles = spec.min_adapt_cycles.min(spec.max_adapt_cycles);
     spec.initial_cycles = args.window_cycles;
     spec.adapted_cycles = args.window_cycles;
-    let b = bar(
-        1000,
-        "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
-    );
     let name = terrain.name.clone();
-    let report = terrastride_lab::sim::adapt_observed(
-        terrain,
-        args.seed,
-        &spec,
-        &mut terrastride_lab::adapt::NoObserver,
-        |f| b.set_position((f * 1000.0) as u64),
-    )?;
+    let mut recorder = match &args.record {
+        None => None,
+        Some(path) => {
+            if path.exists() {
+                bail!("--record {}: the file exists; give a new name", path.display());
+            }
+            let header = LogHeader {
+                format: "terrastride".into(),
+                version: LOG_VERSION,
+                kind: "adapt".into(),
+                terrain: name.clone(),
+                seed: args.seed,
+                spec: spec.clone(),
+            };
+            Some(McapRecorder::create(path, &header, &RobotDescription::phantomx())?)
+        }
+    };
+    let b = bar(1000, "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}");
+    let mut none = terrastride_lab::adapt::NoObserver;
+    let observer: &mut dyn terrastride_lab::adapt::TrialObserver = match recorder.as_mut() {
+        Some(r) => r,
+        None => &mut none,
+    };
+    let report = terrastride_lab::sim::adapt_observed(terrain, args.seed, &spec, observer, |f| {
+        b.set_position((f * 1000.0) as u64)
+    })?;
+    if let Some(r) = recorder {
+        let path = r.finish()?;
+        eprintln!("recorded {}", path.display());
+    }
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
@@ -579,4 +604,118 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
             args.out.join("report.html").display()
         )
     })())
+}
+
+// ---------------------------------------------------------------------------------------------
+// replay
+// ---------------------------------------------------------------------------------------------
+
+/// Run the pipeline again from a recorded `adapt` log (`terrastride adapt --record`) and
+/// check that every cycle's characteristics and gait parameters come out bit-identical.
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The log: an MCAP file written by `terrastride adapt --record`.
+    #[arg(value_name = "FILE.mcap")]
+    file: PathBuf,
+    /// Print the replayed report and the comparison as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `replay`.
+pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
+    match args.file.extension().and_then(|e| e.to_str()) {
+        Some("mcap") => {}
+        other => bail!(
+            "{}: replay reads MCAP logs (.mcap) written by `terrastride adapt --record`; got extension {:?}",
+            args.file.display(),
+            other.unwrap_or("")
+        ),
+    }
+    let r = match terrastride_lab::record::replay(&args.file) {
+        Ok(r) => r,
+        Err(e) => {
+            use terrastride_lab::record::ReplayError;
+            if matches!(e, ReplayError::Damaged { .. } | ReplayError::Message { .. }) {
+                // Everything before the damage: the cycle records that were read intact.
+                let (log, _) = terrastride_lab::record::read_log(&args.file);
+                let mut out = std::io::stdout().lock();
+                let cycles: Vec<_> = log.cycles.iter().map(|(_, c)| c).collect();
+                print_or_pipe(if args.json {
+                    writeln!(out, "{}", serde_json::to_string_pretty(&cycles)?)
+                } else {
+                    print_logged_cycles(&mut out, &cycles, log.ticks.len())
+                })?;
+            }
+            return Err(e.into());
+        }
+    };
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(if args.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&r)?)
+    } else {
+        (|| {
+            writeln!(
+                out,
+                "replayed {}: adapt on {}, objective {}, seed {}",
+                args.file.display(),
+                r.header.terrain,
+                r.report.objective.name(),
+                r.header.seed
+            )?;
+            writeln!(
+                out,
+                "cycles          {} of {} logged cycle records identical bit for bit",
+                r.identical_cycles, r.logged_cycles
+            )?;
+            if let Some(c) = r.first_difference {
+                writeln!(out, "first difference at cycle {c}")?;
+            }
+            writeln!(
+                out,
+                "%c_T (Eq. 3)    {:.1} %; adapted L_H {:.1} mm, S_L {:.1} mm",
+                r.report.percent_cot, r.report.adapted.leg_height_mm, r.report.adapted.stride_mm
+            )
+        })()
+    })?;
+    if r.identical_cycles != r.logged_cycles || r.first_difference.is_some() {
+        bail!(
+            "the replay differs from the log ({} of {} cycles identical)",
+            r.identical_cycles,
+            r.logged_cycles
+        );
+    }
+    Ok(())
+}
+
+fn print_logged_cycles(
+    out: &mut impl Write,
+    cycles: &[&terrastride_gait::controller::CycleRecord],
+    ticks: usize,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "intact before the damage: {ticks} ticks of telemetry, {} cycle records",
+        cycles.len()
+    )?;
+    writeln!(
+        out,
+        "cycle  L_H mm  S_L mm  resist N·m  slipp 1/(N·m)  sink N·m   c_T"
+    )?;
+    let o = |v: Option<f64>, p: usize| v.map_or("—".to_string(), |v| format!("{v:.p$}"));
+    for c in cycles {
+        let r = &c.characteristics.robot;
+        writeln!(
+            out,
+            "{:>5} {:>7.1} {:>7.1} {:>11} {:>14} {:>9} {:>6}",
+            c.cycle,
+            c.walked.leg_height_m * 1e3,
+            c.walked.stride_m * 1e3,
+            o(r.resistance.map(|e| e.value), 4),
+            o(r.slippage.map(|e| e.value), 2),
+            o(r.sinkage.map(|e| e.value), 4),
+            o(c.energy.and_then(|e| e.cost_of_transport), 2)
+        )?;
+    }
+    Ok(())
 }

@@ -32,6 +32,8 @@ enum Command {
     Adapt(experiments::AdaptArgs),
     /// Find the best fixed gait on a terrain by cost of transport.
     Optimum(experiments::OptimumArgs),
+    /// Replay a recorded `adapt` log through the pipeline and check it bit for bit.
+    Replay(experiments::ReplayArgs),
     /// Fit the power-law terrain models to characterisation data and solve the gait problem.
     Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
@@ -48,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Characterise(args) => experiments::characterise(&args),
         Command::Adapt(args) => experiments::adapt(&args),
         Command::Optimum(args) => experiments::optimum(&args),
+        Command::Replay(args) => experiments::replay(&args),
         Command::Fit(args) => fit::run(&args),
         Command::Scan(args) => scan::run(&args),
         Command::Walk(args) => walk::run(&args),

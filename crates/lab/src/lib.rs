@@ -23,6 +23,7 @@ pub mod adapt;
 pub mod experiments;
 pub mod figures;
 pub mod fixed;
+pub mod record;
 pub mod report;
 pub mod reproduce;
 pub mod sim;

@@ -1,0 +1,245 @@
+//! Issue 4: the closed loop, the trial, the log and its replay, the trend verdicts, the report.
+
+use proptest::prelude::*;
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::robot::RobotDescription;
+use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind, Stage, TrialObserver};
+use terrastride_lab::experiments::{Trend, classify_trend};
+use terrastride_lab::record::{LOG_VERSION, LogHeader, McapRecorder, ReplayError, read_log, replay};
+use terrastride_sim::terrain::Terrain;
+
+/// A short trial: 3 initial cycles, 4–6 adaptation cycles, 3 adapted cycles.
+fn short_spec(objective: ObjectiveKind) -> AdaptSpec {
+    let mut s = AdaptSpec::new(objective);
+    s.initial_cycles = 3;
+    s.min_adapt_cycles = 4;
+    s.max_adapt_cycles = 6;
+    s.adapted_cycles = 3;
+    s
+}
+
+struct Collect(Vec<(Stage, CycleRecord)>);
+impl TrialObserver for Collect {
+    fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
+        self.0.push((stage, record.clone()));
+    }
+}
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("terrastride-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+fn record_trial(path: &std::path::Path, spec: &AdaptSpec) -> terrastride_lab::adapt::AdaptReport {
+    let header = LogHeader {
+        format: "terrastride".into(),
+        version: LOG_VERSION,
+        kind: "adapt".into(),
+        terrain: "concrete".into(),
+        seed: 3,
+        spec: spec.clone(),
+    };
+    let mut rec = McapRecorder::create(path, &header, &RobotDescription::phantomx()).unwrap();
+    let report = terrastride_lab::sim::adapt_observed(
+        Terrain::builtin("concrete").unwrap(),
+        3,
+        spec,
+        &mut rec,
+        |_| {},
+    )
+    .unwrap();
+    rec.finish().unwrap();
+    report
+}
+
+#[test]
+fn issue4_replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix() {
+    let spec = short_spec(ObjectiveKind::Cot);
+    let path = temp_path("adapt.mcap");
+    let live = record_trial(&path, &spec);
+    let r = replay(&path).unwrap();
+    assert!(r.logged_cycles >= 10, "{} cycles logged", r.logged_cycles);
+    assert_eq!(r.identical_cycles, r.logged_cycles);
+    assert_eq!(r.first_difference, None);
+    // The whole report (windows, %c_T, trajectory) comes out identical, not just the cycles.
+    assert_eq!(r.report, live);
+
+    // Truncated: a clear error naming the damage, and the intact prefix.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = temp_path("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let (log, err) = read_log(&cut);
+    match err {
+        Some(ReplayError::Damaged { ticks, cycles, .. }) => {
+            assert_eq!(ticks, log.ticks.len());
+            assert_eq!(cycles, log.cycles.len());
+            assert!(ticks > 100, "only {ticks} ticks before the cut");
+        }
+        other => panic!("expected Damaged, got {other:?}"),
+    }
+    let (full, none) = read_log(&path);
+    assert!(none.is_none());
+    // Everything before the damage equals the start of the full log.
+    assert_eq!(&full.ticks[..log.ticks.len()], &log.ticks[..]);
+    assert_eq!(&full.cycles[..log.cycles.len()], &log.cycles[..]);
+    assert!(replay(&cut).is_err());
+
+    // Not an MCAP file at all.
+    let junk = temp_path("junk.mcap");
+    std::fs::write(&junk, b"time,leg,joint\n1,2,3\n").unwrap();
+    let e = replay(&junk).unwrap_err().to_string();
+    assert!(e.contains("junk.mcap"), "{e}");
+}
+
+#[test]
+fn issue4_same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_commanded_gait() {
+    let spec = short_spec(ObjectiveKind::Torque);
+    let run = || {
+        let mut seen = Collect(Vec::new());
+        let r = terrastride_lab::sim::adapt_observed(
+            Terrain::builtin("mulch").unwrap(),
+            7,
+            &spec,
+            &mut seen,
+            |_| {},
+        )
+        .unwrap();
+        (r, seen.0)
+    };
+    let (a, cycles) = run();
+    let (b, _) = run();
+    assert_eq!(a, b);
+    // The command computed from cycle k is walked, by every leg, in cycle k + 2.
+    let mut checked = 0;
+    for w in cycles.windows(3) {
+        let (Some(u), Stage::Adapt) = (&w[0].1.update, w[0].0) else {
+            continue;
+        };
+        if w[2].0 != Stage::Adapt {
+            continue;
+        }
+        let walked = w[2].1.walked;
+        assert!((walked.leg_height_m * 1e3 - u.command_mm[0]).abs() < 1e-9);
+        assert!((walked.stride_m * 1e3 - u.command_mm[1]).abs() < 1e-9);
+        checked += 1;
+    }
+    assert!(checked >= 2, "only {checked} cycles checked");
+    // Every walked gait stays inside the bounds, and the torque weights are the inverse
+    // initial means.
+    let bounds = terrastride_gait::cpg::GaitBounds::for_robot(&RobotDescription::phantomx());
+    for (_, c) in &cycles {
+        bounds.check(&c.walked).unwrap();
+    }
+    let w = a.torque_weights.unwrap();
+    assert!(w.resistance > 1.0 && w.slippage > 0.0 && w.slippage < 1.0);
+    assert!(a.percent_cot.is_finite() && a.percent_cot > 0.0);
+}
+
+#[test]
+fn issue4_trend_verdicts() {
+    assert_eq!(classify_trend(&[1.0, 1.2, 1.4, 1.6], 0.1), Some(Trend::Increase));
+    assert_eq!(classify_trend(&[1.6, 1.4, 1.2, 1.0], 0.1), Some(Trend::Decrease));
+    assert_eq!(classify_trend(&[1.0, 1.02, 0.99, 1.03], 0.1), Some(Trend::Negligible));
+    assert_eq!(
+        classify_trend(&[1.5, 1.0, 1.2, 1.6], 0.1),
+        Some(Trend::DecreaseThenIncrease)
+    );
+    assert_eq!(
+        classify_trend(&[1.0, 1.6, 1.5, 1.1], 0.1),
+        Some(Trend::IncreaseThenDecrease)
+    );
+    assert_eq!(classify_trend(&[1.0], 0.1), None);
+    assert_eq!(classify_trend(&[1.0, f64::NAN], 0.1), None);
+}
+
+fn mirror(t: Trend) -> Trend {
+    match t {
+        Trend::Increase => Trend::Decrease,
+        Trend::Decrease => Trend::Increase,
+        other => other,
+    }
+}
+
+proptest! {
+    /// Verdicts do not depend on units (a positive scale) and reverse with the sweep.
+    #[test]
+    fn issue4_trend_is_scale_free_and_reverses(
+        v in proptest::collection::vec(0.01f64..10.0, 2..8),
+        scale in 0.001f64..1000.0,
+    ) {
+        let t = classify_trend(&v, 0.1).unwrap();
+        let scaled: Vec<f64> = v.iter().map(|x| x * scale).collect();
+        prop_assert_eq!(classify_trend(&scaled, 0.1), Some(t));
+        let rev: Vec<f64> = v.iter().rev().copied().collect();
+        prop_assert_eq!(classify_trend(&rev, 0.1).map(mirror), Some(t));
+    }
+}
+
+#[test]
+fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
+    use terrastride_lab::experiments::CharacteriseSpec;
+    use terrastride_lab::reproduce::{ReproduceSpec, run};
+    let mut spec = ReproduceSpec {
+        terrains: vec!["carpet".into()],
+        seeds: vec![1],
+        characterise: CharacteriseSpec {
+            leg_heights_mm: vec![20.0, 50.0],
+            strides_mm: vec![60.0, 180.0],
+            cycles: 2,
+            ..CharacteriseSpec::default()
+        },
+        optimum_cycles: 2,
+        course_patch_m: 0.15,
+        ..ReproduceSpec::default()
+    };
+    spec.adapt = short_spec(ObjectiveKind::Cot);
+    let results = run(&spec, &|_| {}).unwrap();
+    assert_eq!(results.characterise.len(), 1);
+    assert_eq!(results.characterise[0].trials.len(), 4);
+    assert_eq!(results.adapt.len(), 2); // both objectives
+    let opt = &results.optimum[0];
+    assert!(opt.points.len() >= 16);
+    // The optimum is the lowest c_T walked.
+    assert!(
+        opt.points
+            .iter()
+            .all(|p| p.cost_of_transport >= opt.best.cost_of_transport)
+    );
+    // Stride raises resistance on carpet (Table 2's "increase"), the physics of the plant.
+    let t = &results.characterise[0].trends;
+    let res_vs_stride = t
+        .iter()
+        .find(|(s, c, _)| {
+            *s == terrastride_lab::experiments::Sweep::Stride
+                && *c == terrastride_core::characteristics::Characteristic::Resistance
+        })
+        .unwrap();
+    assert_eq!(res_vs_stride.2, Some(Trend::Increase));
+    assert!(!results.course.samples.is_empty());
+
+    let dir = temp_path("report");
+    let files = terrastride_lab::report::write(&results, &dir).unwrap();
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for needle in ["Table 2", "Table 3", "31.1", "42.92", "optimum", "fig3_coxa_torque.svg"] {
+        assert!(md.contains(needle), "report.md lacks {needle}");
+    }
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("<svg") && html.contains("<table>"));
+    for name in [
+        "fig3_coxa_torque",
+        "fig5_resistance_distribution",
+        "fig6_resistance_slip",
+        "adaptation_cot",
+        "adaptation_torque",
+    ] {
+        let png = std::fs::read(dir.join(format!("{name}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{name}.png is not a PNG");
+        let svg = std::fs::read_to_string(dir.join(format!("{name}.svg"))).unwrap();
+        // Axis labels carry units.
+        assert!(svg.contains("(") && svg.contains("<text"), "{name}.svg has no labels");
+    }
+    assert!(files.len() >= 13);
+}
