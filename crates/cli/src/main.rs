@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 
 mod fit;
+mod replay;
 mod scan;
 mod walk;
 
@@ -26,6 +27,9 @@ enum Command {
     Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
     Scan(scan::ScanArgs),
+    /// Characterise terrain from a robot's own log (CSV with a robot map): per-cycle
+    /// slippage, sinkage and resistance per leg and robot, cycle periods, gait-phase plots.
+    Replay(replay::ReplayArgs),
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
     /// the characteristics of every gait cycle.
     Walk(walk::WalkArgs),
@@ -37,6 +41,7 @@ fn main() -> std::process::ExitCode {
         Command::Fit(args) => fit::run(&args),
         Command::Scan(args) => scan::run(&args),
         Command::Walk(args) => walk::run(&args),
+        Command::Replay(args) => replay::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

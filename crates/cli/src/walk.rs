@@ -55,6 +55,10 @@ pub struct WalkArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also write the telemetry (loads, measured positions) and the goals as a long-format
+    /// CSV log, replayable with `terrastride replay FILE --map builtin:phantomx`.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
 }
 
 /// Run the subcommand.
@@ -105,11 +109,23 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let report = terrastride_sim::walk::run(&spec, |f| {
-        if let Some(b) = &bar {
-            b.set_position((f * 1000.0) as u64);
-        }
-    })?;
+    let mut csv = crate::replay::open_walk_csv(args.csv.as_deref(), &spec.robot)?;
+    let report = terrastride_sim::walk::run_recorded(
+        &spec,
+        |f| {
+            if let Some(b) = &bar {
+                b.set_position((f * 1000.0) as u64);
+            }
+        },
+        |t, tick| {
+            if let Some(w) = &mut csv {
+                w.record(t, tick);
+            }
+        },
+    )?;
+    if let Some(w) = csv {
+        w.finish()?;
+    }
     if let Some(b) = bar {
         b.finish_and_clear();
     }

@@ -167,7 +167,27 @@ pub struct WalkReport {
 }
 
 /// Walk `spec`, calling `progress(fraction)` now and then.
-pub fn run(spec: &WalkSpec, mut progress: impl FnMut(f64)) -> Result<WalkReport, WalkError> {
+pub fn run(spec: &WalkSpec, progress: impl FnMut(f64)) -> Result<WalkReport, WalkError> {
+    run_recorded(spec, progress, |_, _| {})
+}
+
+/// What one control tick of a walk sent and received, for recorders (CSV, MCAP).
+#[derive(Clone, Copy, Debug)]
+pub struct TickRecord<'a> {
+    /// Plant time of the tick, s: the goals below are sent now, the telemetry arrived since
+    /// the previous tick.
+    pub time_s: f64,
+    /// Goal angles sent at `time_s`, per leg `[coxa, femur, tibia]`, rad.
+    pub goals_rad: &'a [[f64; 3]],
+}
+
+/// [`run`], also handing every control tick's goals and telemetry to `record` (the telemetry
+/// first, then the goals sent at the end of the tick, so that timestamps never go back).
+pub fn run_recorded(
+    spec: &WalkSpec,
+    mut progress: impl FnMut(f64),
+    mut record: impl FnMut(&Telemetry, &TickRecord<'_>),
+) -> Result<WalkReport, WalkError> {
     if !(spec.duration_s.is_finite() && spec.duration_s > 0.0) {
         return Err(WalkError::Duration(spec.duration_s));
     }
@@ -208,6 +228,15 @@ pub fn run(spec: &WalkSpec, mut progress: impl FnMut(f64)) -> Result<WalkReport,
         ticks += 1.0;
         let now = t0 + cpg.time_s();
         let turns_now = cpg.phase().cycle as f64 + cpg.phase_cycles();
+        if let Ok(goals_rad) = cpg.joint_goals() {
+            record(
+                t,
+                &TickRecord {
+                    time_s: now,
+                    goals_rad: &goals_rad,
+                },
+            );
+        }
         for s in &t.servo {
             // Rejections are counted by the binner; none of them stops the walk.
             let _ = binner.push(s, GaitPhase::from_turns(turns_now - f * (now - s.time_s)));

@@ -1,0 +1,204 @@
+//! `terrastride replay FILE --map MAP`: characterise terrain from a recorded log.
+//!
+//! Dispatches on the file extension: `.csv` is read through a robot map (terrastride-logs);
+//! `.mcap` is issue 4's. Also the `walk --csv` recorder.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use terrastride_gait::plant::Telemetry;
+use terrastride_gait::robot::RobotDescription;
+use terrastride_logs::map::RobotMap;
+use terrastride_logs::replay::replay_csv;
+use terrastride_logs::report;
+use terrastride_logs::writer::LongCsvWriter;
+use terrastride_sim::walk::TickRecord;
+
+/// Replay a recorded log.
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The log: a `.csv` file (wide or long format, see README "Replaying your own robot's
+    /// CSV logs").
+    pub file: PathBuf,
+    /// Robot map TOML (columns, units, roles, reference joint), or `builtin:phantomx`,
+    /// `builtin:quadruped`.
+    #[arg(long, value_name = "MAP")]
+    pub map: String,
+    /// Print JSON (cycles, then the summary) instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Write cycles.csv, replay.json, summary.txt and the gait-phase plots
+    /// (phase_plot.svg, phase_plot.png) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+fn load_map(arg: &str) -> anyhow::Result<RobotMap> {
+    if let Some(name) = arg.strip_prefix("builtin:") {
+        return RobotMap::builtin(name)
+            .with_context(|| format!("no built-in map {name:?} (phantomx, quadruped)"));
+    }
+    Ok(RobotMap::from_file(Path::new(arg))?)
+}
+
+/// Run the subcommand.
+pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    let ext = args
+        .file
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("csv") => run_csv(args),
+        Some("mcap") => bail!(
+            "{}: MCAP replay is not implemented yet (issue 4); replay a .csv log with --map",
+            args.file.display()
+        ),
+        _ => bail!(
+            "{}: unknown log type; replay reads .csv (with --map) and, later, .mcap",
+            args.file.display()
+        ),
+    }
+}
+
+fn create(dir: &Path, name: &str) -> anyhow::Result<BufWriter<File>> {
+    let p = dir.join(name);
+    Ok(BufWriter::new(File::create(&p).with_context(|| {
+        format!("cannot create {}", p.display())
+    })?))
+}
+
+fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
+    let map = load_map(&args.map)?;
+    let file_name = args.file.display().to_string();
+    let input = File::open(&args.file).with_context(|| format!("cannot open {file_name}"))?;
+    let input = std::io::BufReader::with_capacity(1 << 16, input);
+    let mut files = match &args.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            let mut csv = create(dir, "cycles.csv")?;
+            writeln!(csv, "{}", report::csv_header())?;
+            let json = report::JsonStream::new(create(dir, "replay.json")?, &file_name)?;
+            Some((csv, json))
+        }
+        None => None,
+    };
+    let stdout = std::io::stdout();
+    let mut out = BufWriter::new(stdout.lock());
+    let mut json_out = if args.json {
+        Some(report::JsonStream::new(&mut out, &file_name)?)
+    } else {
+        None
+    };
+    let mut text_header = !args.json;
+    let mut io_err: Option<std::io::Error> = None;
+    let (summary, plot) = replay_csv(input, &file_name, &map, |c| {
+        let mut step = || -> std::io::Result<()> {
+            if let Some((csv, json)) = &mut files {
+                report::write_csv_rows(csv, &map, &c)?;
+                json.cycle(&c)?;
+            }
+            match &mut json_out {
+                Some(j) => j.cycle(&c)?,
+                None => {
+                    let o = std::io::stdout();
+                    let mut o = o.lock();
+                    if std::mem::take(&mut text_header) {
+                        writeln!(o, "{}", report::text_header())?;
+                    }
+                    report::write_text(&mut o, &map, &c)?;
+                }
+            }
+            Ok(())
+        };
+        if io_err.is_none() {
+            io_err = step().err();
+        }
+    })?;
+    if let Some(e) = io_err {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            return Ok(());
+        }
+        return Err(e.into());
+    }
+    match json_out {
+        Some(j) => {
+            j.finish(&summary)?;
+        }
+        None => {
+            writeln!(out)?;
+            report::write_summary_text(&mut out, &summary)?;
+        }
+    }
+    out.flush()?;
+    if let (Some(dir), Some((mut csv, json))) = (&args.out, files) {
+        csv.flush()?;
+        json.finish(&summary)?;
+        let mut s = create(dir, "summary.txt")?;
+        report::write_summary_text(&mut s, &summary)?;
+        s.flush()?;
+        terrastride_logs::plot::write_phase_plots(
+            &plot,
+            &dir.join("phase_plot.svg"),
+            &dir.join("phase_plot.png"),
+        )?;
+        if !args.json {
+            println!(
+                "wrote {} (cycles.csv, replay.json, summary.txt, phase_plot.svg, phase_plot.png)",
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The `walk --csv` recorder: telemetry and goals as a long-format CSV.
+pub struct WalkCsv {
+    path: PathBuf,
+    writer: LongCsvWriter<BufWriter<File>>,
+    error: Option<std::io::Error>,
+}
+
+/// Open the `walk --csv` file, if one was asked for.
+pub fn open_walk_csv(
+    path: Option<&Path>,
+    robot: &RobotDescription,
+) -> anyhow::Result<Option<WalkCsv>> {
+    let Some(path) = path else { return Ok(None) };
+    let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let legs = robot.legs.iter().map(|l| l.name.clone()).collect();
+    Ok(Some(WalkCsv {
+        path: path.to_path_buf(),
+        writer: LongCsvWriter::new(BufWriter::new(file), legs)?,
+        error: None,
+    }))
+}
+
+impl WalkCsv {
+    /// Record one control tick (the first write error is kept for [`WalkCsv::finish`]).
+    pub fn record(&mut self, t: &Telemetry, tick: &TickRecord<'_>) {
+        if self.error.is_some() {
+            return;
+        }
+        let r = t
+            .servo
+            .iter()
+            .try_for_each(|s| self.writer.servo(s))
+            .and_then(|()| self.writer.goals(tick.time_s, tick.goals_rad));
+        self.error = r.err();
+    }
+
+    /// Flush, reporting any write error.
+    pub fn finish(self) -> anyhow::Result<()> {
+        if let Some(e) = self.error {
+            return Err(e).with_context(|| format!("writing {}", self.path.display()));
+        }
+        self.writer
+            .finish()
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,218 @@
+//! Gait-phase plots in the style of the paper's Figure 3: the load of chosen joints against
+//! time (top: messy, hard to compare) and against the leg's own gait phase (bottom: the
+//! sections lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°, 360°)` marked), with the
+//! mean load per phase bin as a line over the sampled points.
+//!
+//! Rendered with `plotters` to SVG and to PNG (RGB, encoded with `png`). Text uses DejaVu
+//! Sans embedded in the binary (`dejavu` crate), so no system font or font library is needed.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::replay::{PLOT_BIN_DEG, PhasePlotData};
+
+/// Image size, pixels.
+pub const PLOT_SIZE: (u32, u32) = (1100, 850);
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+/// A plot that could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("plot {path}: {message}")]
+pub struct PlotError {
+    /// The output file.
+    pub path: String,
+    /// What failed.
+    pub message: String,
+}
+
+fn register_font() -> Result<(), String> {
+    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| "embedded font is invalid".to_string())
+    })
+    .clone()
+}
+
+/// Write the plot as SVG to `svg` and PNG to `png`.
+pub fn write_phase_plots(data: &PhasePlotData, svg: &Path, png: &Path) -> Result<(), PlotError> {
+    let err = |p: &Path| {
+        let path = p.display().to_string();
+        move |message: String| PlotError {
+            path: path.clone(),
+            message,
+        }
+    };
+    register_font().map_err(err(svg))?;
+    {
+        let root = SVGBackend::new(svg, PLOT_SIZE).into_drawing_area();
+        draw(&root, data).map_err(err(svg))?;
+        root.present().map_err(|e| err(svg)(e.to_string()))?;
+    }
+    let (w, h) = PLOT_SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, PLOT_SIZE).into_drawing_area();
+        draw(&root, data).map_err(err(png))?;
+        root.present().map_err(|e| err(png)(e.to_string()))?;
+    }
+    let file = std::fs::File::create(png).map_err(|e| err(png)(e.to_string()))?;
+    let mut enc = ::png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(::png::ColorType::Rgb);
+    enc.set_depth(::png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(&buf))
+        .map_err(|e| err(png)(e.to_string()))?;
+    Ok(())
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    data: &PhasePlotData,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (top, bottom) = root.split_vertically(PLOT_SIZE.1 * 2 / 5);
+    let names: Vec<String> = data
+        .joints
+        .iter()
+        .map(|j| format!("{} (leg {})", j.joint, j.leg))
+        .collect();
+
+    // Top: load against time.
+    let (t0, t1) = range(
+        data.joints
+            .iter()
+            .flat_map(|j| j.time_series.iter().map(|p| p.0)),
+    );
+    let (y0, y1) = range(
+        data.joints
+            .iter()
+            .flat_map(|j| j.time_series.iter().map(|p| p.1)),
+    );
+    let mut chart = ChartBuilder::on(&top)
+        .caption(
+            format!("{}: joint load against time", data.robot),
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(64)
+        .build_cartesian_2d(t0..t1, y0..y1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("load (N·m)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for (i, j) in data.joints.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(j.time_series.iter().copied(), c))
+            .map_err(e)?
+            .label(names[i].clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+
+    // Bottom: load against the leg's gait phase.
+    let (y0, y1) = range(
+        data.joints
+            .iter()
+            .flat_map(|j| j.points.iter().map(|p| p.1)),
+    );
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption(
+            "the same loads against each leg's gait phase",
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..360.0, y0..y1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("gait phase of the joint's leg (°)")
+        .y_desc("load (N·m)")
+        .x_labels(9)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for (deg, label) in [(0.0, "lift"), (90.0, "lower"), (180.0, "support")] {
+        if deg > 0.0 {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(deg, y0), (deg, y1)],
+                    BLACK.mix(0.5),
+                )))
+                .map_err(e)?;
+        }
+        chart
+            .draw_series(std::iter::once(Text::new(
+                label,
+                (deg + 4.0, y1 - 0.04 * (y1 - y0)),
+                ("sans-serif", 15),
+            )))
+            .map_err(e)?;
+    }
+    for (i, j) in data.joints.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(
+                j.points
+                    .iter()
+                    .map(|&(x, y)| Circle::new((x, y), 2, c.mix(0.25).filled())),
+            )
+            .map_err(e)?;
+        let line: Vec<(f64, f64)> = j
+            .mean_by_phase
+            .iter()
+            .enumerate()
+            .filter_map(|(b, m)| m.map(|m| ((b as f64 + 0.5) * PLOT_BIN_DEG, m)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(line, c.stroke_width(3)))
+            .map_err(e)?
+            .label(format!("{} mean per {PLOT_BIN_DEG}°", names[i]))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}

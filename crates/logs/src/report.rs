@@ -1,0 +1,234 @@
+//! Replay output: per-cycle text, CSV rows and a streamed JSON document, written as cycles
+//! close (nothing is kept per cycle).
+//!
+//! CSV (`cycles.csv`): one row per cycle and scope (`robot`, then each leg by name):
+//! `cycle,start_s,end_s,period_s,scope,slippage_per_nm,slippage_ci95_lo,slippage_ci95_hi,
+//! slippage_samples,sinkage_nm,…,resistance_nm,…` — an empty cell where a characteristic has
+//! no value in that cycle. Units: seconds, N·m, 1/(N·m).
+//!
+//! JSON (`replay.json`, or stdout with `--json`): `{"file", "cycles": [ReplayCycle…],
+//! "summary": ReplaySummary}`, cycles streamed as they close.
+
+use std::io::Write;
+
+use terrastride_core::binner::Estimate;
+use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
+
+use crate::map::RobotMap;
+use crate::replay::{ReplayCycle, ReplaySummary};
+
+/// Header of `cycles.csv`.
+pub fn csv_header() -> String {
+    let mut h = String::from("cycle,start_s,end_s,period_s,scope");
+    for c in Characteristic::ALL {
+        let unit = if c == Characteristic::Slippage {
+            "per_nm"
+        } else {
+            "nm"
+        };
+        let n = c.name();
+        h.push_str(&format!(",{n}_{unit},{n}_ci95_lo,{n}_ci95_hi,{n}_samples"));
+    }
+    h
+}
+
+fn csv_values(v: &PerCharacteristic<Option<Estimate>>) -> String {
+    let mut s = String::new();
+    for c in Characteristic::ALL {
+        match v.get(c) {
+            Some(e) => s.push_str(&format!(
+                ",{:.6},{:.6},{:.6},{}",
+                e.value, e.ci95_lo, e.ci95_hi, e.samples
+            )),
+            None => s.push_str(",,,,0"),
+        }
+    }
+    s
+}
+
+/// Write one cycle's CSV rows (robot, then each leg).
+pub fn write_csv_rows(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::io::Result<()> {
+    let k = &c.characteristics;
+    let (start, end, period) = match &c.reference {
+        Some(r) => (
+            format!("{:.6}", r.start_s),
+            format!("{:.6}", r.end_s),
+            format!("{:.6}", r.period_s()),
+        ),
+        None => Default::default(),
+    };
+    writeln!(
+        w,
+        "{},{start},{end},{period},robot{}",
+        k.cycle,
+        csv_values(&k.robot)
+    )?;
+    for (leg, v) in k.legs.iter().enumerate() {
+        let name = map.legs.get(leg).map_or("?", |l| l.name.as_str());
+        writeln!(
+            w,
+            "{},{start},{end},{period},{name}{}",
+            k.cycle,
+            csv_values(v)
+        )?;
+    }
+    Ok(())
+}
+
+fn fmt_est(e: &Option<Estimate>) -> String {
+    match e {
+        Some(e) => format!(
+            "{:>8.4} [{:.4}, {:.4}] n={:<4}",
+            e.value, e.ci95_lo, e.ci95_hi, e.samples
+        ),
+        None => format!("{:>8} {:>16} n={:<4}", "—", "", 0),
+    }
+}
+
+/// The column titles of the text output.
+pub fn text_header() -> String {
+    format!(
+        "{:<12} {:<40} {:<40} {:<40}",
+        "cycle/leg", "slippage 1/(N·m) [95 %]", "sinkage N·m [95 %]", "resistance N·m [95 %]"
+    )
+}
+
+/// Write one cycle as text: a line with its start and period, the robot, each leg.
+pub fn write_text(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::io::Result<()> {
+    let k = &c.characteristics;
+    match &c.reference {
+        Some(r) => writeln!(
+            w,
+            "cycle {:<6} start {:.3} s, period {:.3} s",
+            k.cycle,
+            r.start_s,
+            r.period_s()
+        )?,
+        None => writeln!(
+            w,
+            "cycle {:<6} (skipped over a gap: no reference cycle)",
+            k.cycle
+        )?,
+    }
+    let line = |w: &mut dyn Write, name: &str, v: &PerCharacteristic<Option<Estimate>>| {
+        writeln!(
+            w,
+            "  {:<10} {:<40} {:<40} {:<40}",
+            name,
+            fmt_est(&v.slippage),
+            fmt_est(&v.sinkage),
+            fmt_est(&v.resistance)
+        )
+    };
+    line(w, "robot", &k.robot)?;
+    for (leg, v) in k.legs.iter().enumerate() {
+        line(w, map.legs.get(leg).map_or("?", |l| l.name.as_str()), v)?;
+    }
+    Ok(())
+}
+
+/// Write the summary as text.
+pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Result<()> {
+    let r = &s.reader;
+    writeln!(w, "map             {}", s.map)?;
+    writeln!(
+        w,
+        "rows            {} ({} readings; {:?} format), time {:.3}–{:.3} s",
+        r.rows,
+        r.readings,
+        r.format,
+        r.first_time_s.unwrap_or(f64::NAN),
+        r.last_time_s.unwrap_or(f64::NAN)
+    )?;
+    writeln!(
+        w,
+        "messy rows      {} duplicate rows, {} time-backwards rows, {} rows without time, {} gaps > gap_s (longest {:.3} s)",
+        r.duplicate_rows, r.time_backwards_rows, r.bad_time_rows, r.gaps, r.longest_gap_s
+    )?;
+    writeln!(
+        w,
+        "messy cells     {} NaN/missing, {} empty, {} held repeats ({} dropped)",
+        r.nan_cells, r.empty_cells, r.held_repeats, r.held_repeats_dropped
+    )?;
+    if r.unknown_joint_rows + r.unknown_kind_rows + r.unmapped_signal_rows > 0 {
+        writeln!(
+            w,
+            "unknown         {} rows of unknown joints, {} of unknown kinds, {} of unmapped signals: {:?}",
+            r.unknown_joint_rows, r.unknown_kind_rows, r.unmapped_signal_rows, r.unknown_names
+        )?;
+    }
+    if !r.ignored_columns.is_empty() {
+        writeln!(w, "ignored columns {}", r.ignored_columns.join(", "))?;
+    }
+    let p = &s.phase;
+    writeln!(
+        w,
+        "reference       {} samples; {} cycles accepted, {} rejected, {} restarts after gaps; skipped {} duplicate, {} spikes, {} late",
+        s.reference_samples,
+        p.cycles_closed,
+        p.cycles_rejected,
+        p.restarts,
+        p.duplicate,
+        p.spikes,
+        p.late
+    )?;
+    let f = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.4}"));
+    writeln!(
+        w,
+        "cycle periods   {} cycles: median {} s, mean {} s, min {} s, max {} s",
+        s.periods.count,
+        f(s.periods.median_s),
+        f(s.periods.mean_s),
+        f(s.periods.min_s),
+        f(s.periods.max_s)
+    )?;
+    let b = &s.binner;
+    writeln!(
+        w,
+        "phased          {:.1} % of {} valid load samples binned ({} unphased, {} late, {} ring overflow; {} duplicates, {} out of order rejected)",
+        100.0 * s.phased_share,
+        s.valid_load_samples,
+        b.rejected.unphased,
+        b.rejected.late,
+        b.rejected.overflow,
+        b.rejected.duplicate,
+        b.rejected.out_of_order
+    )?;
+    Ok(())
+}
+
+/// A JSON document `{"file": …, "cycles": [...], "summary": {...}}` written as cycles close.
+pub struct JsonStream<W: Write> {
+    out: W,
+    first: bool,
+}
+
+impl<W: Write> JsonStream<W> {
+    /// Start the document.
+    pub fn new(mut out: W, file: &str) -> std::io::Result<Self> {
+        write!(
+            out,
+            "{{\"file\":{},\"cycles\":[",
+            serde_json::to_string(file).map_err(std::io::Error::other)?
+        )?;
+        Ok(Self { out, first: true })
+    }
+
+    /// One cycle.
+    pub fn cycle(&mut self, c: &ReplayCycle) -> std::io::Result<()> {
+        if !self.first {
+            self.out.write_all(b",")?;
+        }
+        self.first = false;
+        serde_json::to_writer(&mut self.out, c).map_err(std::io::Error::other)
+    }
+
+    /// Close the cycles, write the summary and finish.
+    pub fn finish(mut self, s: &ReplaySummary) -> std::io::Result<W> {
+        self.out.write_all(b"],\"summary\":")?;
+        serde_json::to_writer(&mut self.out, s).map_err(std::io::Error::other)?;
+        self.out.write_all(b"}\n")?;
+        self.out.flush()?;
+        Ok(self.out)
+    }
+}
