@@ -244,7 +244,9 @@ impl<R: Read> CsvLog<R> {
         let mut rdr = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
-            .comment(Some(b'#'))
+            // Comment lines are skipped here, not by the csv crate, whose line numbers
+            // would then leave them out.
+            .comment(None)
             .trim(csv::Trim::All)
             .from_reader(input);
         let mut head = csv::ByteRecord::new();
@@ -253,10 +255,15 @@ impl<R: Read> CsvLog<R> {
             line,
             column,
         };
-        let got = rdr.read_byte_record(&mut head).map_err(|e| LogError {
-            at: at(line_of_error(&e), None),
-            kind: LogErrorKind::Io(e.to_string()),
-        })?;
+        let got = loop {
+            let got = rdr.read_byte_record(&mut head).map_err(|e| LogError {
+                at: at(line_of_error(&e), None),
+                kind: LogErrorKind::Io(e.to_string()),
+            })?;
+            if !(got && (is_comment(&head) || is_blank(&head))) {
+                break got;
+            }
+        };
         if !got {
             return Err(LogError {
                 at: at(1, None),
@@ -404,8 +411,8 @@ impl<R: Read> CsvLog<R> {
             if !got {
                 return Ok(false);
             }
-            // An empty line reads as one empty field: not a row.
-            if self.record.len() == 1 && self.record[0].is_empty() {
+            // A comment, or an empty line (one empty field): not a row.
+            if is_comment(&self.record) || is_blank(&self.record) {
                 std::mem::swap(&mut self.record, &mut self.previous);
                 continue;
             }
@@ -635,6 +642,16 @@ impl<R: Read> CsvLog<R> {
             self.counters.unknown_names.insert(n);
         }
     }
+}
+
+/// A line whose first field starts with `#`.
+fn is_comment(r: &csv::ByteRecord) -> bool {
+    r.get(0).is_some_and(|f| f.first() == Some(&b'#'))
+}
+
+/// An empty line (one empty field).
+fn is_blank(r: &csv::ByteRecord) -> bool {
+    r.len() == 1 && r[0].is_empty()
 }
 
 fn line_of_error(e: &csv::Error) -> u64 {
