@@ -459,9 +459,7 @@ fn issue5_bad_maps_name_the_field() {
     let good = one_leg_map("wide", "");
     assert_eq!(good.joints.len(), 2);
     for (from, to, expect) in bad {
-        let text = format!(
-            "name = \"x\"\n[reference]\njoint = \"hip\"\nsignal = \"position\"\nforward = \"increasing\"\n[[legs]]\nname = \"L\"\noffset_deg = 0.0\n[[joints]]\nname = \"hip\"\nleg = \"L\"\nrole = \"coxa\"\nload = {{ unit = \"ax12\" }}\nposition = {{}}\n"
-        )
+        let text =             "name = \"x\"\n[reference]\njoint = \"hip\"\nsignal = \"position\"\nforward = \"increasing\"\n[[legs]]\nname = \"L\"\noffset_deg = 0.0\n[[joints]]\nname = \"hip\"\nleg = \"L\"\nrole = \"coxa\"\nload = { unit = \"ax12\" }\nposition = {}\n"
         .replace(from, to);
         let e = RobotMap::from_toml_str(&text, "bad.toml").unwrap_err();
         assert!(e.to_string().contains(expect), "{from} → {to}: {e}");
