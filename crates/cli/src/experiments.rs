@@ -610,38 +610,19 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
 // replay
 // ---------------------------------------------------------------------------------------------
 
-/// Run the pipeline again from a recorded `adapt` log (`terrastride adapt --record`) and
-/// check that every cycle's characteristics and gait parameters come out bit-identical.
-#[derive(clap::Args, Debug)]
-pub struct ReplayArgs {
-    /// The log: an MCAP file written by `terrastride adapt --record`.
-    #[arg(value_name = "FILE.mcap")]
-    file: PathBuf,
-    /// Print the replayed report and the comparison as JSON.
-    #[arg(long)]
-    json: bool,
-}
-
-/// Run `replay`.
-pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
-    match args.file.extension().and_then(|e| e.to_str()) {
-        Some("mcap") => {}
-        other => bail!(
-            "{}: replay reads MCAP logs (.mcap) written by `terrastride adapt --record`; got extension {:?}",
-            args.file.display(),
-            other.unwrap_or("")
-        ),
-    }
-    let r = match terrastride_lab::record::replay(&args.file) {
+/// `replay FILE.mcap`: run the pipeline again from a recorded `adapt` log and check that
+/// every cycle's characteristics and gait parameters come out bit-identical.
+pub fn replay_mcap(file: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    let r = match terrastride_lab::record::replay(file) {
         Ok(r) => r,
         Err(e) => {
             use terrastride_lab::record::ReplayError;
             if matches!(e, ReplayError::Damaged { .. } | ReplayError::Message { .. }) {
                 // Everything before the damage: the cycle records that were read intact.
-                let (log, _) = terrastride_lab::record::read_log(&args.file);
+                let (log, _) = terrastride_lab::record::read_log(file);
                 let mut out = std::io::stdout().lock();
                 let cycles: Vec<_> = log.cycles.iter().map(|(_, c)| c).collect();
-                print_or_pipe(if args.json {
+                print_or_pipe(if json {
                     writeln!(out, "{}", serde_json::to_string_pretty(&cycles)?)
                 } else {
                     print_logged_cycles(&mut out, &cycles, log.ticks.len())
@@ -651,14 +632,14 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     };
     let mut out = std::io::stdout().lock();
-    print_or_pipe(if args.json {
+    print_or_pipe(if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&r)?)
     } else {
         (|| {
             writeln!(
                 out,
                 "replayed {}: adapt on {}, objective {}, seed {}",
-                args.file.display(),
+                file.display(),
                 r.header.terrain,
                 r.report.objective.name(),
                 r.header.seed

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod experiments;
 mod fit;
+mod replay;
 mod scan;
 mod walk;
 
@@ -32,12 +33,14 @@ enum Command {
     Adapt(experiments::AdaptArgs),
     /// Find the best fixed gait on a terrain by cost of transport.
     Optimum(experiments::OptimumArgs),
-    /// Replay a recorded `adapt` log through the pipeline and check it bit for bit.
-    Replay(experiments::ReplayArgs),
     /// Fit the power-law terrain models to characterisation data and solve the gait problem.
     Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
     Scan(scan::ScanArgs),
+    /// Replay a log: an MCAP log of `adapt --record` through the pipeline, checked bit for
+    /// bit; or a robot's own CSV log (with a robot map): per-cycle slippage, sinkage and
+    /// resistance per leg and robot, cycle periods, gait-phase plots.
+    Replay(replay::ReplayArgs),
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
     /// the characteristics of every gait cycle.
     Walk(walk::WalkArgs),
@@ -50,10 +53,10 @@ fn main() -> std::process::ExitCode {
         Command::Characterise(args) => experiments::characterise(&args),
         Command::Adapt(args) => experiments::adapt(&args),
         Command::Optimum(args) => experiments::optimum(&args),
-        Command::Replay(args) => experiments::replay(&args),
         Command::Fit(args) => fit::run(&args),
         Command::Scan(args) => scan::run(&args),
         Command::Walk(args) => walk::run(&args),
+        Command::Replay(args) => replay::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
