@@ -157,7 +157,10 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         None => None,
         Some(path) => {
             if path.exists() {
-                bail!("--record {}: the file exists; give a new name", path.display());
+                bail!(
+                    "--record {}: the file exists; give a new name",
+                    path.display()
+                );
             }
             let header = LogHeader {
                 format: "terrastride".into(),
@@ -167,10 +170,17 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
                 seed: args.seed,
                 spec: spec.clone(),
             };
-            Some(McapRecorder::create(path, &header, &RobotDescription::phantomx())?)
+            Some(McapRecorder::create(
+                path,
+                &header,
+                &RobotDescription::phantomx(),
+            )?)
         }
     };
-    let b = bar(1000, "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}");
+    let b = bar(
+        1000,
+        "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
+    );
     let mut none = terrastride_lab::adapt::NoObserver;
     let observer: &mut dyn terrastride_lab::adapt::TrialObserver = match recorder.as_mut() {
         Some(r) => r,

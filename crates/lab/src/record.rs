@@ -27,14 +27,15 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use foxglove::messages::{FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3};
-use foxglove::{Channel, ChannelBuilder, Context, McapWriter, McapWriterHandle, PartialMetadata, RawChannel, Schema};
-use serde::{Deserialize, Serialize};
-use terrastride_gait::controller::CycleRecord;
-use terrastride_gait::plant::{
-    CurrentSample, GroundTruthSample, JointGoals, Plant, Telemetry,
+use foxglove::{
+    Channel, ChannelBuilder, Context, McapWriter, McapWriterHandle, PartialMetadata, RawChannel,
+    Schema,
 };
-use terrastride_gait::robot::RobotDescription;
+use serde::{Deserialize, Serialize};
 use terrastride_core::telemetry::ServoSample;
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::plant::{CurrentSample, GroundTruthSample, JointGoals, Plant, Telemetry};
+use terrastride_gait::robot::RobotDescription;
 
 use crate::adapt::{AdaptReport, AdaptSpec, Stage, TrialObserver, run_trial};
 
@@ -136,7 +137,11 @@ fn quat_y(a: f64) -> Quaternion {
 
 impl McapRecorder {
     /// Create `path` (which must not exist) and write the header.
-    pub fn create(path: &Path, header: &LogHeader, robot: &RobotDescription) -> Result<Self, RecordError> {
+    pub fn create(
+        path: &Path,
+        header: &LogHeader,
+        robot: &RobotDescription,
+    ) -> Result<Self, RecordError> {
         let err = |message: String| RecordError {
             path: path.to_path_buf(),
             message,
@@ -155,7 +160,9 @@ impl McapRecorder {
             truth: mk("/ground_truth", "terrastride.GroundTruth")?,
             goals: mk("/gait/goals", "terrastride.JointGoals")?,
             cycle: mk("/gait/cycle", "terrastride.CycleRecord")?,
-            tf: ChannelBuilder::new("/tf").context(&ctx).build::<FrameTransforms>(),
+            tf: ChannelBuilder::new("/tf")
+                .context(&ctx)
+                .build::<FrameTransforms>(),
             _ctx: ctx,
             writer: Some(writer),
             robot: robot.clone(),
@@ -164,7 +171,8 @@ impl McapRecorder {
             error: None,
         };
         let bytes = serde_json::to_vec(header).map_err(|e| err(e.to_string()))?;
-        rec.header.log_with_meta(&bytes, PartialMetadata::with_log_time(0u64));
+        rec.header
+            .log_with_meta(&bytes, PartialMetadata::with_log_time(0u64));
         Ok(rec)
     }
 
@@ -211,15 +219,30 @@ impl McapRecorder {
             let n = &m.name;
             // Conventions of terrastride_gait::kinematics: femur pitch positive raises the
             // foot (a negative rotation about the leg's y), the tibia hangs at a right angle.
-            v.push(tf("base_link".into(), format!("{n}_coxa"), m.mount_in_body, quat_z(m.mount_yaw + qj[0])));
-            v.push(tf(format!("{n}_coxa"), format!("{n}_femur"), [g.coxa_length, 0.0, 0.0], quat_y(-qj[1])));
+            v.push(tf(
+                "base_link".into(),
+                format!("{n}_coxa"),
+                m.mount_in_body,
+                quat_z(m.mount_yaw + qj[0]),
+            ));
+            v.push(tf(
+                format!("{n}_coxa"),
+                format!("{n}_femur"),
+                [g.coxa_length, 0.0, 0.0],
+                quat_y(-qj[1]),
+            ));
             v.push(tf(
                 format!("{n}_femur"),
                 format!("{n}_tibia"),
                 [g.femur_length, 0.0, 0.0],
                 quat_y(std::f64::consts::FRAC_PI_2 - qj[2]),
             ));
-            v.push(tf(format!("{n}_tibia"), format!("{n}_foot"), [g.tibia_length, 0.0, 0.0], quat_y(0.0)));
+            v.push(tf(
+                format!("{n}_tibia"),
+                format!("{n}_foot"),
+                [g.tibia_length, 0.0, 0.0],
+                quat_y(0.0),
+            ));
         }
         FrameTransforms { transforms: v }
     }
@@ -255,15 +278,40 @@ impl TrialObserver for McapRecorder {
             self.truth.clone(),
             self.goals.clone(),
         );
-        self.log_json(&servo, &TickMsg { tick, now_s, samples: t.servo.clone() }, now_s);
-        self.log_json(&current, &TickMsg { tick, now_s, samples: t.bus_current.clone() }, now_s);
-        self.log_json(&truth, &TickMsg { tick, now_s, samples: t.ground_truth.clone() }, now_s);
+        self.log_json(
+            &servo,
+            &TickMsg {
+                tick,
+                now_s,
+                samples: t.servo.clone(),
+            },
+            now_s,
+        );
+        self.log_json(
+            &current,
+            &TickMsg {
+                tick,
+                now_s,
+                samples: t.bus_current.clone(),
+            },
+            now_s,
+        );
+        self.log_json(
+            &truth,
+            &TickMsg {
+                tick,
+                now_s,
+                samples: t.ground_truth.clone(),
+            },
+            now_s,
+        );
         self.log_json(&goal_ch, goals, now_s);
         // Frame transforms at 20 Hz: enough for the 3D panel, a fifth of the size.
         if tick % 5 == 0 {
             if let Some(g) = t.ground_truth.last() {
                 let tf = self.transforms(now_s, g);
-                self.tf.log_with_meta(&tf, PartialMetadata::with_log_time(ns(now_s)));
+                self.tf
+                    .log_with_meta(&tf, PartialMetadata::with_log_time(ns(now_s)));
             }
         }
     }
@@ -564,12 +612,13 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let robot = RobotDescription::phantomx();
     let mut plant = ReplayPlant::new(log.ticks);
     let mut seen = Collect(Vec::new());
-    let report = run_trial(&mut plant, &robot, &header.spec, &mut seen, |_| {}).map_err(|source| {
-        ReplayError::Trial {
-            path: path.to_path_buf(),
-            source,
-        }
-    })?;
+    let report =
+        run_trial(&mut plant, &robot, &header.spec, &mut seen, |_| {}).map_err(|source| {
+            ReplayError::Trial {
+                path: path.to_path_buf(),
+                source,
+            }
+        })?;
     let mut identical = 0;
     let mut first_difference = None;
     for (i, logged) in log.cycles.iter().enumerate() {

@@ -5,7 +5,9 @@ use terrastride_gait::controller::CycleRecord;
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind, Stage, TrialObserver};
 use terrastride_lab::experiments::{Trend, classify_trend};
-use terrastride_lab::record::{LOG_VERSION, LogHeader, McapRecorder, ReplayError, read_log, replay};
+use terrastride_lab::record::{
+    LOG_VERSION, LogHeader, McapRecorder, ReplayError, read_log, replay,
+};
 use terrastride_sim::terrain::Terrain;
 
 /// A short trial: 3 initial cycles, 4–6 adaptation cycles, 3 adapted cycles.
@@ -140,9 +142,18 @@ fn issue4_same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_command
 
 #[test]
 fn issue4_trend_verdicts() {
-    assert_eq!(classify_trend(&[1.0, 1.2, 1.4, 1.6], 0.1), Some(Trend::Increase));
-    assert_eq!(classify_trend(&[1.6, 1.4, 1.2, 1.0], 0.1), Some(Trend::Decrease));
-    assert_eq!(classify_trend(&[1.0, 1.02, 0.99, 1.03], 0.1), Some(Trend::Negligible));
+    assert_eq!(
+        classify_trend(&[1.0, 1.2, 1.4, 1.6], 0.1),
+        Some(Trend::Increase)
+    );
+    assert_eq!(
+        classify_trend(&[1.6, 1.4, 1.2, 1.0], 0.1),
+        Some(Trend::Decrease)
+    );
+    assert_eq!(
+        classify_trend(&[1.0, 1.02, 0.99, 1.03], 0.1),
+        Some(Trend::Negligible)
+    );
     assert_eq!(
         classify_trend(&[1.5, 1.0, 1.2, 1.6], 0.1),
         Some(Trend::DecreaseThenIncrease)
@@ -223,7 +234,14 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
     let dir = temp_path("report");
     let files = terrastride_lab::report::write(&results, &dir).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
-    for needle in ["Table 2", "Table 3", "31.1", "42.92", "optimum", "fig3_coxa_torque.svg"] {
+    for needle in [
+        "Table 2",
+        "Table 3",
+        "31.1",
+        "42.92",
+        "optimum",
+        "fig3_coxa_torque.svg",
+    ] {
         assert!(md.contains(needle), "report.md lacks {needle}");
     }
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
@@ -239,7 +257,10 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
         assert_eq!(&png[1..4], b"PNG", "{name}.png is not a PNG");
         let svg = std::fs::read_to_string(dir.join(format!("{name}.svg"))).unwrap();
         // Axis labels carry units.
-        assert!(svg.contains("(") && svg.contains("<text"), "{name}.svg has no labels");
+        assert!(
+            svg.contains("(") && svg.contains("<text"),
+            "{name}.svg has no labels"
+        );
     }
     assert!(files.len() >= 13);
 }
