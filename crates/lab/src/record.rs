@@ -307,12 +307,12 @@ impl TrialObserver for McapRecorder {
         );
         self.log_json(&goal_ch, goals, now_s);
         // Frame transforms at 20 Hz: enough for the 3D panel, a fifth of the size.
-        if tick % 5 == 0 {
-            if let Some(g) = t.ground_truth.last() {
-                let tf = self.transforms(now_s, g);
-                self.tf
-                    .log_with_meta(&tf, PartialMetadata::with_log_time(ns(now_s)));
-            }
+        if tick.is_multiple_of(5)
+            && let Some(g) = t.ground_truth.last()
+        {
+            let tf = self.transforms(now_s, g);
+            self.tf
+                .log_with_meta(&tf, PartialMetadata::with_log_time(ns(now_s)));
         }
     }
 
