@@ -205,3 +205,30 @@ fn issue3_cpg_params_change_every_cycle_without_goal_jump() {
     // a few milliradians, a jump would be tenths of a radian.
     assert!(max_step < 0.02, "largest goal step {max_step} rad in 1 ms");
 }
+
+/// L_H and S_L are latched once per leg cycle, so parameters set in the first half of
+/// reference cycle k govern every leg from cycle k + 1 (issue 4).
+#[test]
+fn issue4_params_latch_per_leg_cycle() {
+    let r = RobotDescription::phantomx();
+    let b = GaitBounds::for_robot(&r);
+    let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
+    cpg.advance(2.1);
+    assert_eq!(cpg.first_cycle_governed_by_new_params(), 3);
+    cpg.advance(0.5); // reference at 2.6: the second tripod has started its cycle 3
+    assert_eq!(cpg.first_cycle_governed_by_new_params(), 4);
+    // A leg in support keeps its cycle's stride after a change: find one and watch it.
+    let support_leg = (0..r.num_legs())
+        .find(|&l| cpg.leg_phase_deg(l) >= 200.0)
+        .unwrap();
+    cpg.set_params(params(30.0, 60.0, 1.0)).unwrap();
+    // Advance to just before the end of its support: the foot is near −S_old/4 = −30 mm.
+    let to_end = (360.0 - cpg.leg_phase_deg(support_leg)) / 360.0 - 0.001;
+    cpg.advance(to_end);
+    let n = r.neutral_foot_in_body(support_leg);
+    let u = cpg.foot_targets_in_body()[support_leg][0] - n[0];
+    assert!(
+        (u + 0.030).abs() < 1e-3,
+        "support ends at {u} m, not −30 mm"
+    );
+}

@@ -20,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod adapt;
+pub mod course;
 pub mod experiments;
 pub mod figures;
 pub mod fixed;

@@ -395,6 +395,47 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         rows,
     ));
 
+    // Terrain changes.
+    if let Some(c) = &results.change_course {
+        b.push(Block::Heading(
+            2,
+            "Terrain changes (beyond the paper)".into(),
+        ));
+        b.push(Block::Para(format!(
+            "Adapting (`cot`) along a {} course, {:.0} m patches: once converged, a change is declared when two consecutive cycles put resistance or sinkage more than max({:.0}σ, {:.2}) from the post-convergence baseline in log space; the filter then restarts from the current gait. {} detection(s) in all.",
+            c.spec.patches.join(" → "),
+            c.spec.patch_m,
+            c.spec.threshold_sd,
+            c.spec.threshold_log,
+            c.detections.len()
+        )));
+        let mut rows = Vec::new();
+        for p in &c.patches {
+            let since = |t: Option<f64>| match (t, p.entered_s) {
+                (Some(t), Some(e)) => format!("{:.1}", t - e),
+                _ => "—".into(),
+            };
+            rows.push(vec![
+                p.terrain.clone(),
+                p.entered_s.map_or("never".into(), |t| format!("{t:.1}")),
+                since(p.detected_s),
+                since(p.converged_s),
+                p.adapted_mm
+                    .map_or("—".into(), |m| format!("{:.1} / {:.1}", m[0], m[1])),
+            ]);
+        }
+        b.push(Block::Table(
+            vec![
+                "patch".into(),
+                "entered at s".into(),
+                "detected after s".into(),
+                "(re-)converged after s".into(),
+                "adapted L_H / S_L mm".into(),
+            ],
+            rows,
+        ));
+    }
+
     // Figures.
     let figs = figures(results);
     b.push(Block::Heading(2, "Figures".into()));
@@ -568,6 +609,64 @@ pub fn figures(results: &ReproduceResults) -> Vec<Figure> {
         grid: (2, 2),
         panels,
     });
+    // The terrain-change course.
+    if let Some(c) = &results.change_course {
+        let series =
+            |label: &str, color: usize, f: &dyn Fn(&crate::course::CoursePoint) -> Option<f64>| {
+                Series {
+                    label: label.into(),
+                    points: c
+                        .trajectory
+                        .iter()
+                        .filter_map(|p| f(p).map(|y| (p.time_s, y)))
+                        .collect(),
+                    kind: SeriesKind::Line,
+                    color,
+                }
+            };
+        let marks: Vec<Series> = c
+            .patches
+            .iter()
+            .filter_map(|p| p.entered_s.map(|t| (t, p.terrain.clone())))
+            .skip(1)
+            .map(|(t, name)| Series {
+                label: format!("onto {name}"),
+                points: vec![(t, 0.0), (t, 0.3)],
+                kind: SeriesKind::Line,
+                color: terrain_color(&name),
+            })
+            .collect();
+        let mut top = vec![
+            series("resistance", 7, &|p| p.resistance),
+            series("sinkage", 4, &|p| p.sinkage),
+        ];
+        top.extend(marks);
+        figs.push(Figure {
+            name: "terrain_change".into(),
+            caption: format!(
+                "Terrain changes: resistance and sinkage per cycle (top, with the moments the body crossed onto each patch) and the walked gait (bottom) along the {} course while adapting.",
+                c.spec.patches.join(" → ")
+            ),
+            grid: (2, 1),
+            panels: vec![
+                Panel {
+                    title: "Characteristics per cycle".into(),
+                    x_label: "time (s)".into(),
+                    y_label: "N·m".into(),
+                    series: top,
+                },
+                Panel {
+                    title: "Gait walked".into(),
+                    x_label: "time (s)".into(),
+                    y_label: "mm".into(),
+                    series: vec![
+                        series("L_H", 0, &|p| Some(p.leg_height_mm)),
+                        series("S_L / 4", 5, &|p| Some(p.stride_mm / 4.0)),
+                    ],
+                },
+            ],
+        });
+    }
     // Adaptation trajectories: first seed, per objective.
     for objective in ObjectiveKind::ALL {
         let seed = results.spec.seeds.first().copied().unwrap_or(1);

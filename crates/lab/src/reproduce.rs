@@ -44,6 +44,8 @@ pub struct ReproduceSpec {
     pub optimum_cycles: u32,
     /// Length of each patch of the Figure 3 course, m.
     pub course_patch_m: f64,
+    /// The terrain-change course walked while adapting (`None`: not walked).
+    pub change_course: Option<crate::course::CourseSpec>,
 }
 
 impl Default for ReproduceSpec {
@@ -58,6 +60,7 @@ impl Default for ReproduceSpec {
             adapt: AdaptSpec::new(ObjectiveKind::Cot),
             optimum_cycles: 6,
             course_patch_m: 0.9,
+            change_course: Some(crate::course::CourseSpec::default()),
         }
     }
 }
@@ -99,6 +102,8 @@ pub struct ReproduceResults {
     pub adapt: Vec<(String, u64, AdaptReport)>,
     /// The Figure 3 course.
     pub course: CourseTrace,
+    /// The terrain-change course, if walked.
+    pub change_course: Option<crate::course::CourseReport>,
     /// Wall-clock time of the whole run, s (not part of any comparison).
     pub wall_s: f64,
     /// Simulated time, s.
@@ -121,6 +126,7 @@ enum Job {
     Grid(usize, usize),
     Adapt(usize, ObjectiveKind, u64),
     Course,
+    ChangeCourse,
 }
 
 enum Output {
@@ -128,6 +134,7 @@ enum Output {
     Grid(usize, usize, crate::experiments::OptimumPoint),
     Adapt(usize, ObjectiveKind, u64, Box<AdaptReport>),
     Course(CourseTrace),
+    ChangeCourse(Box<crate::course::CourseReport>),
 }
 
 /// The Figure 3 course: grass, mulch, concrete, `patch_m` each (the robot starts on grass).
@@ -234,6 +241,9 @@ pub fn run(
 
     // Longest first, so the pool's tail is short.
     let mut jobs = Vec::new();
+    if spec.change_course.is_some() {
+        jobs.push(Job::ChangeCourse);
+    }
     for ti in 0..terrains.len() {
         for o in ObjectiveKind::ALL {
             for &s in &spec.seeds {
@@ -300,6 +310,15 @@ pub fn run(
                     finish("course grass → mulch → concrete".to_string());
                     Output::Course(c)
                 }
+                Job::ChangeCourse => {
+                    let c = spec.change_course.as_ref().ok_or(LabError::Spec {
+                        field: "change_course",
+                        reason: "no course given".into(),
+                    })?;
+                    let r = crate::course::course_on_sim(c, seed)?;
+                    finish(format!("terrain-change course {}", c.patches.join(" → ")));
+                    Output::ChangeCourse(Box::new(r))
+                }
             };
             Ok(out)
         })
@@ -311,12 +330,14 @@ pub fn run(
         vec![vec![None; grid.len()]; n];
     let mut adapt = Vec::new();
     let mut course = None;
+    let mut change_course = None;
     for o in outputs {
         match o {
             Output::Sweep(t, i, s) => sweeps[t][i] = Some(s),
             Output::Grid(t, i, p) => grids[t][i] = Some(p),
             Output::Adapt(t, o, s, r) => adapt.push((t, o, s, r)),
             Output::Course(c) => course = Some(c),
+            Output::ChangeCourse(c) => change_course = Some(*c),
         }
     }
     adapt.sort_by_key(|(t, o, s, _)| (*t, *o as u8, *s));
@@ -395,13 +416,18 @@ pub fn run(
             .iter()
             .map(|o| o.points.len() as f64 * per_gait)
             .sum::<f64>()
-        + course.samples.last().map_or(0.0, |s| s.time_s);
+        + course.samples.last().map_or(0.0, |s| s.time_s)
+        + change_course
+            .as_ref()
+            .and_then(|c| c.trajectory.last())
+            .map_or(0.0, |p| p.time_s);
     Ok(ReproduceResults {
         spec: spec.clone(),
         characterise,
         optimum,
         adapt,
         course,
+        change_course,
         wall_s: wall0.elapsed().as_secs_f64(),
         simulated_s,
     })

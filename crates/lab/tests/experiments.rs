@@ -204,6 +204,7 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
         },
         optimum_cycles: 2,
         course_patch_m: 0.15,
+        change_course: None,
         ..ReproduceSpec::default()
     };
     spec.adapt = short_spec(ObjectiveKind::Cot);
@@ -263,4 +264,29 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
         );
     }
     assert!(files.len() >= 13);
+}
+
+/// Beyond the paper: a terrain change is detected within a few cycles of the crossing and the
+/// gait re-adapts; no false alarm on the first patch.
+#[test]
+fn issue4_terrain_change_is_detected_and_readapted() {
+    let spec = terrastride_lab::course::CourseSpec {
+        patches: vec!["concrete".into(), "mulch".into()],
+        max_duration_s: 120.0,
+        ..Default::default()
+    };
+    let r = terrastride_lab::course::course_on_sim(&spec, 2).unwrap();
+    let (first, second) = (&r.patches[0], &r.patches[1]);
+    assert!(first.converged_s.is_some(), "{first:?}");
+    let entered = second.entered_s.expect("reached the mulch");
+    let detected = second.detected_s.expect("detected the change");
+    assert!(
+        detected >= entered && detected - entered < 6.0,
+        "{second:?}"
+    );
+    assert_eq!(r.detections.len(), 1, "{:?}", r.detections);
+    let reconverged = second.converged_s.expect("re-converged");
+    assert!(reconverged - entered < 50.0, "{second:?}");
+    // On mulch the adapted leg height rises (its drag layer; optimum L_H 50 mm).
+    assert!(second.adapted_mm.unwrap()[0] > first.adapted_mm.unwrap()[0]);
 }

@@ -230,3 +230,42 @@ fn issue3_impulse_joint_model_agrees_with_multibody_at_small_step() {
     let ii = si.charge_as / si.duration_s;
     assert!((im - ii).abs() < 0.05 * im, "{im} A vs {ii} A");
 }
+
+/// The bus-current readings are means over their sample period (an averaging sensor), so
+/// their average equals the integrated charge; point samples of the chattering servo current
+/// aliased by up to 80 % (issue 4).
+#[test]
+fn issue4_current_readings_average_the_charge_and_the_clock_does_not_drift() {
+    let robot = RobotDescription::phantomx();
+    let mut sim = Hexapod::new(
+        &robot,
+        Terrain::builtin("grass").unwrap(),
+        SimConfig::default(),
+    )
+    .unwrap();
+    let p = GaitParams {
+        leg_height_m: 0.05,
+        stride_m: 0.19,
+        frequency_hz: 1.0,
+    };
+    let mut cpg = TripodCpg::new(&robot, p, GaitBounds::for_robot(&robot)).unwrap();
+    let (mut sum, mut n) = (0.0, 0u32);
+    drive(&mut sim, &mut cpg, 0.01, 6.0, |_, t| {
+        for c in &t.bus_current {
+            sum += c.bus_current_a;
+            n += 1;
+        }
+    })
+    .unwrap();
+    let stats = sim.stats();
+    let integrated = stats.charge_as / stats.duration_s;
+    let readings = sum / f64::from(n);
+    assert!(
+        (readings / integrated - 1.0).abs() < 0.005,
+        "readings {readings} A vs integrated {integrated} A"
+    );
+    // One reading at the first step, then one every 10 ms to 6 s.
+    assert_eq!(n, 601);
+    // The clock is the step count times dt: after 6000 steps it is exactly 6 s.
+    assert_eq!(sim.time_s(), 6000.0 * 1e-3);
+}
