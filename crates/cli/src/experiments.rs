@@ -52,7 +52,8 @@ pub struct TerrainArgs {
 }
 
 impl TerrainArgs {
-    fn load(&self) -> anyhow::Result<Terrain> {
+    /// The terrain the arguments name.
+    pub fn load(&self) -> anyhow::Result<Terrain> {
         Ok(match (&self.terrain, &self.terrain_file) {
             (Some(name), None) => Terrain::builtin(name)?,
             (None, Some(path)) => Terrain::from_file(path)?,

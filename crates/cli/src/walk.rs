@@ -11,22 +11,13 @@ use terrastride_core::binner::Estimate;
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::hexapod::TelemetryConfig;
-use terrastride_sim::terrain::Terrain;
 use terrastride_sim::walk::{WalkReport, WalkSpec};
 
 /// Walk a fixed gait on a simulated terrain.
 #[derive(clap::Args, Debug)]
 pub struct WalkArgs {
-    /// Built-in terrain: concrete, carpet, grass or mulch.
-    #[arg(
-        long,
-        conflicts_with = "terrain_file",
-        required_unless_present = "terrain_file"
-    )]
-    pub terrain: Option<String>,
-    /// Terrain (or course) TOML file.
-    #[arg(long, value_name = "PATH")]
-    pub terrain_file: Option<PathBuf>,
+    #[command(flatten)]
+    pub terrain: crate::experiments::TerrainArgs,
     /// Leg height L_H, mm.
     #[arg(long, value_name = "MM")]
     pub leg_height: f64,
@@ -63,11 +54,7 @@ pub struct WalkArgs {
 
 /// Run the subcommand.
 pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
-    let terrain = match (&args.terrain, &args.terrain_file) {
-        (Some(name), None) => Terrain::builtin(name)?,
-        (None, Some(path)) => Terrain::from_file(path)?,
-        _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
-    };
+    let terrain = args.terrain.load()?;
     let robot = RobotDescription::phantomx();
     let bounds = GaitBounds::for_robot(&robot);
     let params = GaitParams {

@@ -282,21 +282,19 @@ pub fn run_course<P: Plant>(
                         spec.threshold_log,
                     )
                 {
-                    {
-                        detections.push(Detection {
-                            time_s: now,
-                            body_x_m: x,
-                            patch,
-                        });
-                        if patch > adapting_for && patches[patch].detected_s.is_none() {
-                            patches[patch].detected_s = Some(now);
-                            adapting_for = patch;
-                        }
-                        baseline = None;
-                        if let Err(e) = controller.start_adapting(cfg.clone(), cpg) {
-                            failure = Some(e.into());
-                            return ControlFlow::Break(());
-                        }
+                    detections.push(Detection {
+                        time_s: now,
+                        body_x_m: x,
+                        patch,
+                    });
+                    if patch > adapting_for && patches[patch].detected_s.is_none() {
+                        patches[patch].detected_s = Some(now);
+                        adapting_for = patch;
+                    }
+                    baseline = None;
+                    if let Err(e) = controller.start_adapting(cfg.clone(), cpg) {
+                        failure = Some(e.into());
+                        return ControlFlow::Break(());
                     }
                 }
             }

@@ -4,7 +4,7 @@
 //! | topic | encoding | per | content |
 //! | --- | --- | --- | --- |
 //! | `/terrastride/header` | JSON | trial | format version, kind, terrain, seed, the [`AdaptSpec`] |
-//! | `/telemetry/servo` | JSON | tick | `{tick, now_s, samples}`: every [`ServoSample`](terrastride_core::telemetry::ServoSample) that arrived |
+//! | `/telemetry/servo` | JSON | tick | `{tick, now_s, samples}`: every `terrastride_core::telemetry::ServoSample` that arrived |
 //! | `/telemetry/bus_current` | JSON | tick | `{tick, now_s, samples}`: bus current readings, A |
 //! | `/ground_truth` | JSON | tick | `{tick, now_s, samples}`: body pose, velocity, feet (slip, sinkage), current |
 //! | `/gait/goals` | JSON | tick | joint goals sent, rad |
