@@ -240,6 +240,20 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         ],
         checks,
     ));
+    let torque_short: Vec<String> = stats
+        .iter()
+        .filter(|st| {
+            st.objective == ObjectiveKind::Torque
+                && (st.percent_cot.1 >= 100.0 || st.gap_percent.1 > 10.0)
+        })
+        .map(|st| st.terrain.clone())
+        .collect();
+    if !torque_short.is_empty() {
+        b.push(Block::Para(format!(
+            "**Where the `torque` objective falls short ({}), and why.** It minimises the characteristics (the paper's objective; each weighted by the inverse of its initial mean), not energy per metre. Resistance and sinkage fall with shorter, lower strides and slippage falls with longer ones, so the torque optimum trades stride for torque; a shorter stride walks slower, and current does not fall in proportion, so the cost of transport rises. This is the paper's own grass result (%c_T 2138 %): a gait that suits the torques is not one that suits the cost of transport. The `cot` objective models the measured c_T and does not have this failure.",
+            torque_short.join(", ")
+        )));
+    }
     b.push(Block::Para("A trial that did not converge counts with its full adaptation time. The gap is the adapted window's measured c_T over the best fixed gait's (`optimum`, same seed of terrain, same measurement), worst over seeds.".into()));
 
     // Table 3.
