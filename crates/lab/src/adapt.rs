@@ -159,9 +159,9 @@ pub struct TrajectoryPoint {
     pub nominal_stride_mm: Option<f64>,
     /// Robot characteristics of the cycle.
     pub characteristics: PerCharacteristic<Option<f64>>,
-    /// Cost of transport over the cycle.
+    /// Cost of transport over the cycle's clean first half.
     pub cost_of_transport: Option<f64>,
-    /// Mean bus current over the cycle, A.
+    /// Mean bus current over the cycle's clean first half, A.
     pub current_a: Option<f64>,
 }
 
