@@ -169,7 +169,8 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
                 kind: "adapt".into(),
                 terrain: name.clone(),
                 seed: args.seed,
-                spec: spec.clone(),
+                spec: Some(spec.clone()),
+                params: None,
             };
             Some(McapRecorder::create(
                 path,

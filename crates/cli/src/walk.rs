@@ -50,6 +50,10 @@ pub struct WalkArgs {
     /// CSV log, replayable with `terrastride replay FILE --map builtin:phantomx`.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
+    /// Record every stream (telemetry, ground truth, goals, frame transforms for Foxglove's
+    /// 3D panel) to this MCAP file (must not exist).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// Run the subcommand.
@@ -97,6 +101,31 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         None
     };
     let mut csv = crate::replay::open_walk_csv(args.csv.as_deref(), &spec.robot)?;
+    let mut mcap = match &args.record {
+        None => None,
+        Some(path) => {
+            if path.exists() {
+                bail!(
+                    "--record {}: the file exists; give a new name",
+                    path.display()
+                );
+            }
+            let header = terrastride_lab::record::LogHeader {
+                format: "terrastride".into(),
+                version: terrastride_lab::record::LOG_VERSION,
+                kind: "walk".into(),
+                terrain: spec.terrain.name.clone(),
+                seed: args.seed,
+                spec: None,
+                params: Some(params),
+            };
+            Some(terrastride_lab::record::McapRecorder::create(
+                path,
+                &header,
+                &spec.robot,
+            )?)
+        }
+    };
     let report = terrastride_sim::walk::run_recorded(
         &spec,
         |f| {
@@ -108,8 +137,20 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
             if let Some(w) = &mut csv {
                 w.record(t, tick);
             }
+            if let Some(m) = &mut mcap {
+                use terrastride_lab::adapt::TrialObserver;
+                let goals = terrastride_gait::plant::JointGoals {
+                    time_s: tick.time_s,
+                    positions_rad: tick.goals_rad.to_vec(),
+                };
+                m.tick(tick.time_s, &goals, t);
+            }
         },
     )?;
+    if let Some(m) = mcap {
+        let path = m.finish()?;
+        eprintln!("recorded {}", path.display());
+    }
     if let Some(w) = csv {
         w.finish()?;
     }

@@ -49,14 +49,16 @@ pub struct LogHeader {
     pub format: String,
     /// [`LOG_VERSION`].
     pub version: u32,
-    /// `"adapt"`.
+    /// `"adapt"` (replayable) or `"walk"` (a fixed gait, for viewing).
     pub kind: String,
     /// Terrain name.
     pub terrain: String,
     /// Simulator seed (informative; replay does not simulate).
     pub seed: u64,
-    /// The trial's settings.
-    pub spec: AdaptSpec,
+    /// The trial's settings (`adapt` logs).
+    pub spec: Option<AdaptSpec>,
+    /// The gait walked (`walk` logs).
+    pub params: Option<terrastride_gait::cpg::GaitParams>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -600,7 +602,19 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
         path: path.to_path_buf(),
         message: "no /terrastride/header message".to_string(),
     })?;
-    if header.format != "terrastride" || header.version != LOG_VERSION || header.kind != "adapt" {
+    let spec = match (&header.spec, header.kind.as_str()) {
+        (Some(s), "adapt") => s.clone(),
+        _ => {
+            return Err(ReplayError::NotATrial {
+                path: path.to_path_buf(),
+                message: format!(
+                    "a {:?} log; replay re-runs `adapt` logs (a `walk` log is for viewing in Foxglove)",
+                    header.kind
+                ),
+            });
+        }
+    };
+    if header.format != "terrastride" || header.version != LOG_VERSION {
         return Err(ReplayError::NotATrial {
             path: path.to_path_buf(),
             message: format!(
@@ -612,13 +626,12 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let robot = RobotDescription::phantomx();
     let mut plant = ReplayPlant::new(log.ticks);
     let mut seen = Collect(Vec::new());
-    let report =
-        run_trial(&mut plant, &robot, &header.spec, &mut seen, |_| {}).map_err(|source| {
-            ReplayError::Trial {
-                path: path.to_path_buf(),
-                source,
-            }
-        })?;
+    let report = run_trial(&mut plant, &robot, &spec, &mut seen, |_| {}).map_err(|source| {
+        ReplayError::Trial {
+            path: path.to_path_buf(),
+            source,
+        }
+    })?;
     let mut identical = 0;
     let mut first_difference = None;
     for (i, logged) in log.cycles.iter().enumerate() {

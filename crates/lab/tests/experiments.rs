@@ -42,7 +42,8 @@ fn record_trial(path: &std::path::Path, spec: &AdaptSpec) -> terrastride_lab::ad
         kind: "adapt".into(),
         terrain: "concrete".into(),
         seed: 3,
-        spec: spec.clone(),
+        spec: Some(spec.clone()),
+        params: None,
     };
     let mut rec = McapRecorder::create(path, &header, &RobotDescription::phantomx()).unwrap();
     let report = terrastride_lab::sim::adapt_observed(
