@@ -5,17 +5,14 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use rayon::prelude::*;
 use terrastride_core::characteristics::Characteristic;
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
 use terrastride_lab::experiments::{
-    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, best_point,
-    characterise_report, measure_gait, optimum_grid, optimum_point, optimum_refinement,
-    sweep_trials,
+    CharacteriseReport, CharacteriseSpec, characterise_on_terrain, optimum_on_terrain, sweep_trials,
 };
-use terrastride_lab::record::{LOG_VERSION, LogHeader, McapRecorder};
+use terrastride_lab::record::{LogHeader, McapRecorder};
 use terrastride_sim::terrain::Terrain;
 
 /// Which objective, on the command line.
@@ -154,31 +151,16 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     spec.initial_cycles = args.window_cycles;
     spec.adapted_cycles = args.window_cycles;
     let name = terrain.name.clone();
-    let mut recorder = match &args.record {
-        None => None,
-        Some(path) => {
-            if path.exists() {
-                bail!(
-                    "--record {}: the file exists; give a new name",
-                    path.display()
-                );
-            }
-            let header = LogHeader {
-                format: "terrastride".into(),
-                version: LOG_VERSION,
-                kind: "adapt".into(),
-                terrain: name.clone(),
-                seed: args.seed,
-                spec: Some(spec.clone()),
-                params: None,
-            };
-            Some(McapRecorder::create(
-                path,
-                &header,
-                &RobotDescription::phantomx(),
-            )?)
-        }
+    let header = LogHeader::new("adapt", &name, args.seed);
+    let header = LogHeader {
+        spec: Some(spec.clone()),
+        ..header
     };
+    let mut recorder = args
+        .record
+        .as_deref()
+        .map(|path| McapRecorder::create(path, &header, &RobotDescription::phantomx()))
+        .transpose()?;
     let b = bar(
         1000,
         "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
@@ -351,20 +333,8 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
         trials.len() as u64,
         "characterising {bar:40} {pos}/{len} trials, eta {eta}",
     );
-    let done: Vec<SweepTrial> = trials
-        .par_iter()
-        .map(|&(sweep, value_mm, p)| {
-            let report = measure_gait(&terrain, args.seed, p, spec.cycles)?;
-            b.inc(1);
-            Ok(SweepTrial {
-                sweep,
-                value_mm,
-                report,
-            })
-        })
-        .collect::<Result<_, terrastride_lab::LabError>>()?;
+    let report = characterise_on_terrain(&terrain, args.seed, &spec, &|| b.inc(1))?;
     b.finish_and_clear();
-    let report = characterise_report(&terrain.name, args.seed, &spec, done);
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
@@ -459,38 +429,12 @@ pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
     if args.cycles < 2 || args.cycles > 600 {
         bail!("--cycles must be in 2..=600, got {}", args.cycles);
     }
-    let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
-    let grid = optimum_grid(&bounds, 1.0);
-    let b = bar(
-        grid.len() as u64 + 4,
-        "searching {bar:40} {pos}/{len} gaits, eta {eta}",
-    );
-    let walk = |p: &GaitParams| -> Result<_, terrastride_lab::LabError> {
-        let r = measure_gait(&terrain, args.seed, *p, args.cycles)?;
-        b.inc(1);
-        Ok(optimum_point(&r))
-    };
-    let mut points: Vec<_> = grid.par_iter().map(walk).collect::<Result<_, _>>()?;
-    let best = best_point(&points).context("no gait of the grid moved the robot forward")?;
-    let refine = optimum_refinement(
-        &bounds,
-        &GaitParams {
-            leg_height_m: best.leg_height_mm * 1e-3,
-            stride_m: best.stride_mm * 1e-3,
-            frequency_hz: 1.0,
-        },
-    );
-    b.set_length(grid.len() as u64 + refine.len() as u64);
-    let more: Vec<_> = refine.par_iter().map(walk).collect::<Result<_, _>>()?;
-    points.extend(more);
+    let b = bar(20, "searching {bar:40} {pos}/{len} gaits, eta {eta}");
+    let report = optimum_on_terrain(&terrain, args.seed, args.cycles, 1.0, &|done, total| {
+        b.set_length(total as u64);
+        b.set_position(done as u64);
+    })?;
     b.finish_and_clear();
-    let best = best_point(&points).context("no gait moved the robot forward")?;
-    let report = OptimumReport {
-        terrain: terrain.name.clone(),
-        seed: args.seed,
-        points,
-        best,
-    };
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)

@@ -101,31 +101,15 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         None
     };
     let mut csv = crate::replay::open_walk_csv(args.csv.as_deref(), &spec.robot)?;
-    let mut mcap = match &args.record {
-        None => None,
-        Some(path) => {
-            if path.exists() {
-                bail!(
-                    "--record {}: the file exists; give a new name",
-                    path.display()
-                );
-            }
-            let header = terrastride_lab::record::LogHeader {
-                format: "terrastride".into(),
-                version: terrastride_lab::record::LOG_VERSION,
-                kind: "walk".into(),
-                terrain: spec.terrain.name.clone(),
-                seed: args.seed,
-                spec: None,
-                params: Some(params),
-            };
-            Some(terrastride_lab::record::McapRecorder::create(
-                path,
-                &header,
-                &spec.robot,
-            )?)
-        }
+    let header = terrastride_lab::record::LogHeader {
+        params: Some(params),
+        ..terrastride_lab::record::LogHeader::new("walk", &spec.terrain.name, args.seed)
     };
+    let mut mcap = args
+        .record
+        .as_deref()
+        .map(|path| terrastride_lab::record::McapRecorder::create(path, &header, &spec.robot))
+        .transpose()?;
     let report = terrastride_sim::walk::run_recorded(
         &spec,
         |f| {

@@ -358,10 +358,10 @@ pub fn run_trial<P: Plant>(
     let period = spec.control_period_s;
 
     let mut on_tick = |cpg: &mut TripodCpg, now_s: f64, t: &Telemetry| -> ControlFlow<()> {
-        // The goals of this tick were computed before the CPG advanced; recompute for the
-        // observer only when it wants them (a replay compares telemetry, not goals).
+        // The CPG has advanced to `now_s`: these are the goals the loop sends at `now_s`, at
+        // the start of the next tick.
         let goals = JointGoals {
-            time_s: now_s - period,
+            time_s: now_s,
             positions_rad: cpg.joint_goals().unwrap_or_default(),
         };
         observer.tick(now_s, &goals, t);

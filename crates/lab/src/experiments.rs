@@ -321,3 +321,75 @@ pub fn best_point(points: &[OptimumPoint]) -> Option<OptimumPoint> {
         .min_by(|a, b| a.cost_of_transport.total_cmp(&b.cost_of_transport))
         .cloned()
 }
+
+/// The characterisation sweep of `spec` on `terrain`, trials in parallel (rayon);
+/// `progress()` is called from worker threads as each trial finishes.
+pub fn characterise_on_terrain(
+    terrain: &Terrain,
+    seed: u64,
+    spec: &CharacteriseSpec,
+    progress: &(dyn Fn() + Sync),
+) -> Result<CharacteriseReport, LabError> {
+    use rayon::prelude::*;
+    let trials: Vec<SweepTrial> = sweep_trials(spec)
+        .par_iter()
+        .map(|&(sweep, value_mm, p)| {
+            let report = measure_gait(terrain, seed, p, spec.cycles)?;
+            progress();
+            Ok(SweepTrial {
+                sweep,
+                value_mm,
+                report,
+            })
+        })
+        .collect::<Result<_, LabError>>()?;
+    Ok(characterise_report(&terrain.name, seed, spec, trials))
+}
+
+/// The optimum search on `terrain`: [`optimum_grid`], then [`optimum_refinement`] around its
+/// best, each gait measured for `cycles` cycles, in parallel (rayon). `progress(done, total)`
+/// is called as gaits finish (the total grows once the refinement is known).
+pub fn optimum_on_terrain(
+    terrain: &Terrain,
+    seed: u64,
+    cycles: u32,
+    frequency_hz: f64,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<OptimumReport, LabError> {
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
+    let grid = optimum_grid(&bounds, frequency_hz);
+    let total = AtomicUsize::new(grid.len() + 4);
+    let done = AtomicUsize::new(0);
+    let walk = |p: &GaitParams| -> Result<OptimumPoint, LabError> {
+        let r = measure_gait(terrain, seed, *p, cycles)?;
+        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+        progress(d, total.load(Ordering::Relaxed));
+        Ok(optimum_point(&r))
+    };
+    let no_progress = || LabError::Spec {
+        field: "optimum",
+        reason: "no gait of the search moved the robot forward".into(),
+    };
+    let mut points: Vec<OptimumPoint> = grid.par_iter().map(walk).collect::<Result<_, _>>()?;
+    let best = best_point(&points).ok_or_else(no_progress)?;
+    let refine = optimum_refinement(
+        &bounds,
+        &GaitParams {
+            leg_height_m: best.leg_height_mm * 1e-3,
+            stride_m: best.stride_mm * 1e-3,
+            frequency_hz,
+        },
+    );
+    total.store(grid.len() + refine.len(), Ordering::Relaxed);
+    let more: Vec<OptimumPoint> = refine.par_iter().map(walk).collect::<Result<_, _>>()?;
+    points.extend(more);
+    let best = best_point(&points).ok_or_else(no_progress)?;
+    Ok(OptimumReport {
+        terrain: terrain.name.clone(),
+        seed,
+        points,
+        best,
+    })
+}

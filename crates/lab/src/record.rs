@@ -61,6 +61,22 @@ pub struct LogHeader {
     pub params: Option<terrastride_gait::cpg::GaitParams>,
 }
 
+impl LogHeader {
+    /// A header of this build's format for a log of `kind` (`"adapt"` or `"walk"`); set
+    /// `spec` or `params` on it.
+    pub fn new(kind: &str, terrain: &str, seed: u64) -> Self {
+        LogHeader {
+            format: "terrastride".into(),
+            version: LOG_VERSION,
+            kind: kind.into(),
+            terrain: terrain.into(),
+            seed,
+            spec: None,
+            params: None,
+        }
+    }
+}
+
 #[derive(Serialize, Deserialize)]
 struct TickMsg<T> {
     tick: u64,

@@ -136,9 +136,9 @@ pub fn adapt_stats(results: &ReproduceResults) -> Vec<AdaptStats> {
             if trials.is_empty() {
                 continue;
             }
-            let mut pct: Vec<f64> = trials.iter().map(|r| r.percent_cot).collect();
-            let mut conv: Vec<f64> = trials.iter().map(|r| convergence_or_full(r)).collect();
-            let mut gap: Vec<f64> = trials
+            let pct: Vec<f64> = trials.iter().map(|r| r.percent_cot).collect();
+            let conv: Vec<f64> = trials.iter().map(|r| convergence_or_full(r)).collect();
+            let gap: Vec<f64> = trials
                 .iter()
                 .map(|r| {
                     opt.map_or(f64::NAN, |o| {
@@ -161,9 +161,6 @@ pub fn adapt_stats(results: &ReproduceResults) -> Vec<AdaptStats> {
                 adapted: (median(&mut lh), median(&mut sl), median(&mut ia)),
                 initial_current_a: median(&mut ii),
             });
-            pct.clear();
-            conv.clear();
-            gap.clear();
         }
     }
     out
