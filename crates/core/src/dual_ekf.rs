@@ -31,7 +31,11 @@
 //! - process noise `Q_θ = (0.1 · prior sd)²` so the model can move (fix 2),
 //! - a dither on the walked gait that never dies out: `d = max(0.1 · 0.93^k, 0.03) · range`,
 //!   with signs cycling `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general), reflected where
-//!   `P + d` would leave the bounds (fix 3),
+//!   `P + d` would leave the bounds (fix 3). On a bound the reflected dither walks `P + d`
+//!   every cycle, so the slope there goes unmeasured; centring the pair `d` inside the bound
+//!   instead freed the synthetic plant of `tests/dual_ekf_cot_trend.rs` from its L_H bound
+//!   in every seed, but on the simulator it cost convergence (one mulch trial unconverged
+//!   after 45 cycles, one concrete trial at 45 s, of 20), so the reflection stays,
 //! - `P*` by a coarse grid and a bounded local refinement (fix 4),
 //! - convergence judged on the nominal `P`, dither excluded: `|ΔP_i| < 0.5 % · range_i` for 3
 //!   cycles (fix 5).
@@ -39,10 +43,16 @@
 //! Objectives: [`Objective::Torque`] is the paper's weighted sum of the three characteristics.
 //! [`Objective::Cot`] is ours: the measured cost of transport of each cycle is modelled too.
 //! A single power law is monotone in each gait parameter, so on its own it can only place the
-//! optimum in a corner of the bounds; the cost-of-transport model is therefore the
-//! non-negative combination `β_0 + Σ_k β_k Ĉ_k(P)` of the three characteristic models and a
-//! power-law model of the cost of transport itself, with β fitted over the same window
-//! (non-negative least squares). It reduces to the plain power law when that fits best.
+//! optimum in a corner of the bounds; the cost-of-transport model is therefore, in two stages:
+//! 1. the non-negative combination `β_0 + Σ_k β_k Ĉ_k(P)` of the three characteristic models
+//!    and a power-law model of the cost of transport itself, β fitted over the whole window
+//!    (non-negative least squares, every active set tried);
+//! 2. plus a convex quadratic trend `Σ_i γ_i u_i² + λ_i u_i` (`u_i` the gait parameter scaled
+//!    to `[0, 1]` over its bounds, `γ_i ≥ 0`) fitted to the stack's residuals over the most
+//!    recent [`DualEkfConfig::trend_window`] cycles, kept only if it lowers the Akaike
+//!    information criterion, with a ridge prior on its coefficients and the noise scale taken
+//!    from the residuals (see `CotStack`). It gives the objective the curvature the separable
+//!    power laws cannot have, locally, where the gait is.
 //!
 //! Robustness: a non-finite or non-positive measurement is rejected and reported; a failed
 //! fit or factorisation resets the affected covariance to its prior and is reported as a
@@ -164,6 +174,9 @@ pub struct DualEkfConfig {
     pub convergence_fraction: f64,
     /// …for this many consecutive cycles.
     pub convergence_cycles: u32,
+    /// Most recent observations the quadratic trend of [`Objective::Cot`] is fitted to
+    /// (0 turns the trend off, leaving the plain non-negative stack of the power-law models).
+    pub trend_window: usize,
 }
 
 /// A configuration that cannot work.
@@ -208,6 +221,7 @@ impl DualEkfConfig {
             dither_floor: 0.03,
             convergence_fraction: 0.005,
             convergence_cycles: 3,
+            trend_window: 25,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -406,6 +420,13 @@ impl Window {
         self.len = (self.len + 1).min(self.capacity);
     }
 
+    /// Slots of the `k` most recent observations (fewer if the window holds fewer).
+    fn recent(&self, k: usize) -> Vec<usize> {
+        (1..=k.min(self.len))
+            .map(|back| (self.next + self.capacity - back) % self.capacity)
+            .collect()
+    }
+
     fn data(&self) -> FitData<'_> {
         FitData {
             n_gait: self.n_gait,
@@ -558,8 +579,218 @@ pub struct DualEkf {
     cycle: u64,
     streak: u32,
     converged_at: Option<u64>,
-    /// Stacking weights of the cost-of-transport objective: (β_0, β per model).
-    cot_stack: Option<(f64, Vec<f64>)>,
+    /// The fitted cost-of-transport objective.
+    cot_stack: Option<CotStack>,
+}
+
+/// Observations beyond the number of unknowns needed before the quadratic trend is fitted.
+const TREND_SPARE_OBSERVATIONS: usize = 3;
+/// Prior standard deviation of each trend coefficient (`γ_i`, `λ_i`, per unit of the
+/// normalised gait parameter), as a fraction of the recent mean cost of transport.
+const TREND_PRIOR_SD_FRACTION: f64 = 1.0;
+/// Ridge of [`best_constrained_fit`], relative to the largest diagonal of the normal matrix.
+const FIT_RIDGE: f64 = 1e-9;
+
+/// The cost-of-transport objective of [`Objective::Cot`]:
+///
+/// ```text
+/// ĉ_T(P) = β_0 + Σ_k β_k Ĉ_k(P) + Σ_i (γ_i u_i² + λ_i u_i),   u_i = (P_i − lo_i) / range_i
+/// ```
+///
+/// with `β_k ≥ 0` over the ready models `Ĉ_k` (the three characteristics and the power law of
+/// the cost of transport itself) and the convex quadratic trend `γ_i ≥ 0`, `λ_i` free. Every
+/// `Ĉ_k` is separable and monotone in each `P_i` (see [`crate::model`]), so without the trend
+/// an interior optimum exists only where two models happen to pull against each other; the
+/// trend gives the objective its own curvature from the measured cost of transport (on the
+/// simulated carpet, c_T at S_L = 195 mm falls 10 % from L_H = 20 to 30 mm and rises again by
+/// 50 mm, which no non-negative stack of the characteristic models captured).
+///
+/// For the gait solver, which needs positive terms, the trend is written as two power laws
+/// in `P` (exponents 2 and 1) with offsets that keep each positive on the bounds; the offsets
+/// are taken back out of `constant`.
+#[derive(Clone, Debug)]
+struct CotStack {
+    /// Everything constant in `P`, so that the terms plus it equal `ĉ_T`.
+    constant: f64,
+    /// `β_k` per model (zero for models left out).
+    betas: Vec<f64>,
+    /// θ of the quadratic and linear power-law terms of the trend.
+    trend: Option<[Vec<f64>; 2]>,
+}
+
+impl CotStack {
+    fn with_trend(
+        constant: f64,
+        betas: Vec<f64>,
+        gamma: &[f64],
+        lambda: &[f64],
+        cfg: &DualEkfConfig,
+    ) -> Self {
+        // γ u² + λ u with u = (P − lo)/r is a P² + b P + c with
+        // a = γ/r², b = λ/r − 2 γ lo/r², c = γ lo²/r² − λ lo/r.
+        let n = cfg.n_gait();
+        let mut quadratic = Vec::with_capacity(2 * n + 1);
+        let mut linear = Vec::with_capacity(2 * n + 1);
+        let mut constant = constant;
+        let mut linear_min = 0.0;
+        for i in 0..n {
+            let (lo, hi, r) = (cfg.lower_mm[i], cfg.upper_mm[i], cfg.range(i));
+            let a = gamma[i] / (r * r);
+            let b = lambda[i] / r - 2.0 * gamma[i] * lo / (r * r);
+            constant += gamma[i] * lo * lo / (r * r) - lambda[i] * lo / r;
+            quadratic.extend_from_slice(&[a, 2.0]);
+            linear.extend_from_slice(&[b, 1.0]);
+            linear_min += (b * lo).min(b * hi);
+        }
+        // Offsets that keep both terms ≥ 1 on the bounds.
+        let linear_offset = 1.0 - linear_min;
+        quadratic.push(1.0);
+        linear.push(linear_offset);
+        constant -= 1.0 + linear_offset;
+        CotStack {
+            constant,
+            betas,
+            trend: Some([quadratic, linear]),
+        }
+    }
+}
+
+/// Weighted least-squares data of [`best_constrained_fit`].
+#[derive(Clone, Copy)]
+struct Design<'a> {
+    /// Feature columns, column-major, `m` rows each.
+    feats: &'a [f64],
+    /// Rows per column of `feats`.
+    m: usize,
+    /// The rows fitted.
+    rows: &'a [usize],
+    /// Weight `1/σ²` per row.
+    w: &'a [f64],
+    /// Target per row.
+    z: &'a [f64],
+}
+
+/// How many columns of a [`Design`] are constrained, and how.
+#[derive(Clone, Copy)]
+struct ColumnKinds {
+    /// The first columns, with coefficients ≥ 0.
+    nonneg: usize,
+    /// The next columns, any sign, always in.
+    free: usize,
+    /// Whether at least one non-negative column must be active.
+    need_one: bool,
+    /// What each coefficient costs in the score: 2 for the AIC, 0 for plain least squares.
+    penalty: f64,
+}
+
+/// One weighted least-squares fit of [`best_constrained_fit`].
+struct ConstrainedFit {
+    /// `χ²/s² + penalty · k`: the Akaike information criterion for penalty 2.
+    score: f64,
+    /// Feature columns used, in solution order.
+    columns: Vec<usize>,
+    /// Coefficient per column, then the constant.
+    solution: Vec<f64>,
+}
+
+impl ConstrainedFit {
+    fn constant(&self) -> f64 {
+        self.solution[self.solution.len() - 1]
+    }
+
+    fn predict(&self, feats: &[f64], m: usize, j: usize) -> f64 {
+        self.columns
+            .iter()
+            .zip(&self.solution)
+            .map(|(&f, b)| b * feats[f * m + j])
+            .sum::<f64>()
+            + self.constant()
+    }
+}
+
+/// The weighted least-squares fit `z ≈ Σ b_f x_f + b_0` over the design's rows with the
+/// lowest score (χ², or the Akaike information criterion; see [`ColumnKinds`]), over every
+/// active set of the non-negative
+/// columns (see [`ColumnKinds`]) with the free columns always in; normal equations by
+/// Cholesky.
+/// `prior_precision` is a zero-mean Gaussian prior `1/τ²` on every coefficient but the
+/// constant (a ridge); with it, a direction the data do not inform (a gait parameter that
+/// has not moved, or `u` and `u²` over a narrow spread) keeps its coefficient near zero
+/// instead of taking any value. A whisper of relative ridge keeps the factorisation well
+/// posed in any case. `noise_scale` is `s²`, the factor by which the measurement variances
+/// are believed too small (1 if they are right). `None` if no active set gives a feasible
+/// solution.
+fn best_constrained_fit(
+    design: &Design<'_>,
+    columns: ColumnKinds,
+    prior_precision: f64,
+    noise_scale: f64,
+) -> Option<ConstrainedFit> {
+    let Design {
+        feats,
+        m,
+        rows,
+        w,
+        z,
+    } = *design;
+    let ColumnKinds {
+        nonneg: n_nonneg,
+        free: n_free,
+        need_one,
+        penalty,
+    } = columns;
+    let mut best: Option<ConstrainedFit> = None;
+    for mask in u32::from(need_one)..(1u32 << n_nonneg) {
+        let columns: Vec<usize> = (0..n_nonneg)
+            .filter(|f| mask & (1 << f) != 0)
+            .chain(n_nonneg..n_nonneg + n_free)
+            .collect();
+        let k = columns.len() + 1;
+        let mut a = DMatrix::<f64>::zeros(k, k);
+        let mut rhs = DVector::<f64>::zeros(k);
+        let mut row = vec![0.0; k];
+        for &j in rows {
+            for (r, &f) in columns.iter().enumerate() {
+                row[r] = feats[f * m + j];
+            }
+            row[k - 1] = 1.0;
+            for r in 0..k {
+                rhs[r] += w[j] * row[r] * z[j];
+                for c in 0..k {
+                    a[(r, c)] += w[j] * row[r] * row[c];
+                }
+            }
+        }
+        let scale = (0..k).map(|r| a[(r, r)]).fold(0.0, f64::max);
+        for r in 0..k {
+            a[(r, r)] += FIT_RIDGE * scale + if r + 1 < k { prior_precision } else { 0.0 };
+        }
+        let Some(solution) = a.cholesky().map(|c| c.solve(&rhs)) else {
+            continue;
+        };
+        let feasible = solution.iter().all(|b| b.is_finite())
+            && columns
+                .iter()
+                .zip(solution.iter())
+                .all(|(&f, b)| f >= n_nonneg || *b >= 0.0);
+        if !feasible {
+            continue;
+        }
+        let fit = ConstrainedFit {
+            score: 0.0,
+            columns,
+            solution: solution.iter().copied().collect(),
+        };
+        let chi2: f64 = rows
+            .iter()
+            .map(|&j| w[j] * (z[j] - fit.predict(feats, m, j)).powi(2))
+            .sum();
+        let score = chi2 / noise_scale + penalty * k as f64;
+        if best.as_ref().is_none_or(|b| score < b.score) {
+            best = Some(ConstrainedFit { score, ..fit });
+        }
+    }
+    best
 }
 
 /// Index of the cost-of-transport model in `DualEkf::models`.
@@ -801,8 +1032,9 @@ impl DualEkf {
                 Some((terms, 0.0))
             }
             Objective::Cot => {
-                let (b0, betas) = self.cot_stack.as_ref()?;
-                let terms: Vec<ObjectiveTerm<'_>> = betas
+                let stack = self.cot_stack.as_ref()?;
+                let mut terms: Vec<ObjectiveTerm<'_>> = stack
+                    .betas
                     .iter()
                     .zip(&self.models)
                     .filter(|(b, m)| **b > 0.0 && m.ready)
@@ -812,94 +1044,173 @@ impl DualEkf {
                         weight: *b,
                     })
                     .collect();
-                (!terms.is_empty()).then_some((terms, *b0))
+                if terms.is_empty() {
+                    return None;
+                }
+                if let Some(trend) = &stack.trend {
+                    let model = PowerLawModel::new(ModelForm::Direct, self.config.n_gait());
+                    terms.extend(trend.iter().map(|theta| ObjectiveTerm {
+                        model,
+                        theta: theta.as_slice(),
+                        weight: 1.0,
+                    }));
+                }
+                Some((terms, stack.constant))
             }
         }
     }
 
-    /// Non-negative stacking of the ready models onto the measured cost of transport.
-    fn fit_cot_stack(&self) -> Option<(f64, Vec<f64>)> {
+    /// The cost-of-transport objective, in two stages (see [`CotStack`]): the non-negative
+    /// stack of the ready models over the whole window, then the quadratic trend fitted to
+    /// its residuals over the most recent observations.
+    fn fit_cot_stack(&self) -> Option<CotStack> {
         let cot = &self.models[COT_MODEL];
         if !cot.ready {
             return None;
         }
         let data = cot.window.data();
         let m = data.len();
+        let n = self.config.n_gait();
         let ready: Vec<usize> = (0..self.models.len())
             .filter(|&k| self.models[k].ready)
             .collect();
-        // Features: each ready model's prediction at the window's gaits; weights 1/σ².
-        let mut feats = vec![0.0; m * ready.len()];
-        for (f, &k) in ready.iter().enumerate() {
-            let mdl = &self.models[k];
-            for j in 0..m {
-                let p = &data.p_mm[j * data.n_gait..(j + 1) * data.n_gait];
-                feats[f * m + j] = mdl.model.value(mdl.theta.as_slice(), p);
-            }
-        }
-        if feats.iter().any(|v| !v.is_finite()) {
-            // Fall back to the plain cost-of-transport model.
+        let plain = || {
             let mut betas = vec![0.0; self.models.len()];
             betas[COT_MODEL] = 1.0;
-            return Some((0.0, betas));
-        }
+            CotStack {
+                constant: 0.0,
+                betas,
+                trend: None,
+            }
+        };
+        let gait = |j: usize| &data.p_mm[j * data.n_gait..(j + 1) * data.n_gait];
         let w: Vec<f64> = (0..m)
             .map(|j| 1.0 / (data.sigma.map_or(1.0, |s| s[j])).powi(2))
             .collect();
-        let nf = ready.len();
-        let mut best: Option<(f64, f64, Vec<f64>)> = None;
-        for mask in 1u32..(1u32 << nf) {
-            let cols: Vec<usize> = (0..nf).filter(|f| mask & (1 << f) != 0).collect();
-            let k = cols.len() + 1;
-            let mut a = DMatrix::<f64>::zeros(k, k);
-            let mut rhs = DVector::<f64>::zeros(k);
-            for j in 0..m {
-                let row: Vec<f64> = cols
-                    .iter()
-                    .map(|&f| feats[f * m + j])
-                    .chain(core::iter::once(1.0))
-                    .collect();
-                for r in 0..k {
-                    rhs[r] += w[j] * row[r] * data.z[j];
-                    for c in 0..k {
-                        a[(r, c)] += w[j] * row[r] * row[c];
-                    }
-                }
-            }
-            let Some(sol) = a.lu().solve(&rhs) else {
-                continue;
-            };
-            if sol
-                .iter()
-                .take(cols.len())
-                .any(|b| !(b.is_finite() && *b >= 0.0))
-                || !sol[k - 1].is_finite()
-            {
-                continue;
-            }
-            let cost: f64 = (0..m)
-                .map(|j| {
-                    let pred: f64 = cols
-                        .iter()
-                        .enumerate()
-                        .map(|(r, &f)| sol[r] * feats[f * m + j])
-                        .sum::<f64>()
-                        + sol[k - 1];
-                    w[j] * (data.z[j] - pred).powi(2)
-                })
-                .sum();
-            if best.as_ref().is_none_or(|b| cost < b.0) {
-                let mut betas = vec![0.0; self.models.len()];
-                for (r, &f) in cols.iter().enumerate() {
-                    betas[ready[f]] = sol[r];
-                }
-                best = Some((cost, sol[k - 1], betas));
+
+        // Stage 1: the models' predictions at the window's gaits, β ≥ 0.
+        let mut feats = vec![0.0; m * ready.len()];
+        for j in 0..m {
+            for (f, &k) in ready.iter().enumerate() {
+                let mdl = &self.models[k];
+                feats[f * m + j] = mdl.model.value(mdl.theta.as_slice(), gait(j));
             }
         }
-        best.map(|(_, b0, betas)| (b0, betas)).or_else(|| {
-            let mut betas = vec![0.0; self.models.len()];
-            betas[COT_MODEL] = 1.0;
-            Some((0.0, betas))
+        if feats.iter().any(|v| !v.is_finite()) {
+            return Some(plain());
+        }
+        let rows: Vec<usize> = (0..m).collect();
+        let models_design = Design {
+            feats: &feats,
+            m,
+            rows: &rows,
+            w: &w,
+            z: data.z,
+        };
+        // The stack is scored by χ² alone: a model column that fits the cost of transport
+        // better is kept however little it adds (AIC here left the issue-2 synthetic plant's
+        // flat S_L optimum on a bound: median P error 8 % against 5 %).
+        let models_only = ColumnKinds {
+            nonneg: ready.len(),
+            free: 0,
+            need_one: true,
+            penalty: 0.0,
+        };
+        let Some(stack) = best_constrained_fit(&models_design, models_only, 0.0, 1.0) else {
+            return Some(plain());
+        };
+        let mut betas = vec![0.0; self.models.len()];
+        for (r, &f) in stack.columns.iter().enumerate() {
+            betas[ready[f]] = stack.solution[r];
+        }
+        let constant = stack.constant();
+
+        // Stage 2: the trend on the residuals of the most recent observations, if it earns
+        // its parameters.
+        let recent = cot.window.recent(self.config.trend_window);
+        if recent.len() < 2 * n + 1 + TREND_SPARE_OBSERVATIONS {
+            return Some(CotStack {
+                constant,
+                betas,
+                trend: None,
+            });
+        }
+        let residual: Vec<f64> = (0..m)
+            .map(|j| data.z[j] - stack.predict(&feats, m, j))
+            .collect();
+        let mut trend_feats = vec![0.0; m * 2 * n];
+        for &j in &recent {
+            for i in 0..n {
+                let u = (gait(j)[i] - self.config.lower_mm[i]) / self.config.range(i);
+                trend_feats[i * m + j] = u * u;
+                trend_feats[(n + i) * m + j] = u;
+            }
+        }
+        // The measurement σ is a default (3 %) unless the plant knows better; on rough ground
+        // the cost of transport scatters more, and a criterion with too small a σ chases
+        // noise. So the reduced χ² of the most flexible trend (every column, any sign) sets
+        // the scale, never below the assumed σ: like the F-test, noise is judged from the
+        // larger model, so that the stack's own misfit is not mistaken for noise.
+        let typical_cot = recent.iter().map(|&j| data.z[j]).sum::<f64>() / recent.len() as f64;
+        let prior_precision = (TREND_PRIOR_SD_FRACTION * typical_cot).powi(-2);
+        let trend_design = Design {
+            feats: &trend_feats,
+            m,
+            rows: &recent,
+            w: &w,
+            z: &residual,
+        };
+        let dof = recent.len().saturating_sub(2 * n + 1);
+        let everything_free = ColumnKinds {
+            nonneg: 0,
+            free: 2 * n,
+            need_one: false,
+            penalty: 0.0,
+        };
+        let noise_scale =
+            best_constrained_fit(&trend_design, everything_free, prior_precision, 1.0)
+                .filter(|_| dof > 0)
+                .map_or(1.0, |full| {
+                    let chi2 = full.score - 2.0 * (2 * n + 1) as f64;
+                    (chi2 / dof as f64).max(1.0)
+                });
+        let no_trend_score: f64 = recent
+            .iter()
+            .map(|&j| w[j] * residual[j].powi(2))
+            .sum::<f64>()
+            / noise_scale;
+        let convex = ColumnKinds {
+            nonneg: n,
+            free: n,
+            need_one: false,
+            penalty: 2.0,
+        };
+        let trend = best_constrained_fit(&trend_design, convex, prior_precision, noise_scale)
+            .filter(|t| t.score < no_trend_score);
+        Some(match trend {
+            None => CotStack {
+                constant,
+                betas,
+                trend: None,
+            },
+            Some(t) => {
+                let mut gamma = vec![0.0; n];
+                let mut lambda = vec![0.0; n];
+                for (r, &f) in t.columns.iter().enumerate() {
+                    if f < n {
+                        gamma[f] = t.solution[r];
+                    } else {
+                        lambda[f - n] = t.solution[r];
+                    }
+                }
+                CotStack::with_trend(
+                    constant + t.constant(),
+                    betas,
+                    &gamma,
+                    &lambda,
+                    &self.config,
+                )
+            }
         })
     }
 
@@ -987,5 +1298,58 @@ impl DualEkf {
                 clamp_finite(v, lo, hi)
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+    /// The trend written as two power laws plus a constant is `γ u² + λ u` exactly, and each
+    /// power-law term stays ≥ 1 on the bounds (the gait solver needs positive terms).
+    #[test]
+    fn issue4_trend_power_laws_equal_the_quadratic_and_stay_positive() {
+        let mut rng = SmallRng::seed_from_u64(4);
+        let model = PowerLawModel::new(ModelForm::Direct, 2);
+        for _ in 0..200 {
+            let lower = vec![rng.random_range(1.0..40.0), rng.random_range(1.0..100.0)];
+            let upper = vec![
+                lower[0] + rng.random_range(1.0..60.0),
+                lower[1] + rng.random_range(1.0..200.0),
+            ];
+            let cfg = DualEkfConfig::new(lower.clone(), upper.clone(), Objective::Cot).unwrap();
+            let gamma = [rng.random_range(0.0..5.0), rng.random_range(0.0..5.0)];
+            let lambda = [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)];
+            let base = rng.random_range(-3.0..3.0);
+            let stack = CotStack::with_trend(base, vec![0.0; 4], &gamma, &lambda, &cfg);
+            let trend = stack.trend.as_ref().unwrap();
+            let corners = [
+                [lower[0], lower[1]],
+                [lower[0], upper[1]],
+                [upper[0], lower[1]],
+                [upper[0], upper[1]],
+            ];
+            let inside = [
+                rng.random_range(lower[0]..upper[0]),
+                rng.random_range(lower[1]..upper[1]),
+            ];
+            for p in corners.iter().chain(core::iter::once(&inside)) {
+                let terms: Vec<f64> = trend.iter().map(|t| model.value(t, p)).collect();
+                assert!(terms.iter().all(|&v| v >= 1.0 - 1e-9), "{terms:?} at {p:?}");
+                let expected = base
+                    + (0..2)
+                        .map(|i| {
+                            let u = (p[i] - lower[i]) / (upper[i] - lower[i]);
+                            gamma[i] * u * u + lambda[i] * u
+                        })
+                        .sum::<f64>();
+                let got = terms.iter().sum::<f64>() + stack.constant;
+                assert!(
+                    (got - expected).abs() <= 1e-9 * (1.0 + expected.abs()),
+                    "{got} vs {expected} at {p:?}"
+                );
+            }
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! Adaptation trials in parallel with Dual EKF overrides from the environment, for tuning:
 //! `TS_EKF="gait_process_fraction=0.05,convergence_fraction=0.005" cargo run --release -p
-//! terrastride-lab --example tune_adapt -- cot 1,2 concrete,carpet,grass,mulch`
+//! terrastride-lab --example tune_adapt -- cot 1,2 concrete,carpet,grass,mulch`; `TS_TRACE=1`
+//! prints every cycle of every trial.
 use rayon::prelude::*;
 use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind};
 
@@ -47,8 +48,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )
         })
         .collect();
+    let trace = std::env::var("TS_TRACE").is_ok();
     for (t, s, r) in out {
         let r = r?;
+        if trace {
+            for p in &r.trajectory {
+                println!(
+                    "  {:>3} {:?} walked {:5.1}/{:6.1} nominal {:?}/{:?} cT {:?}",
+                    p.cycle,
+                    p.stage,
+                    p.leg_height_mm,
+                    p.stride_mm,
+                    p.nominal_leg_height_mm.map(|v| v.round()),
+                    p.nominal_stride_mm.map(|v| v.round()),
+                    p.cost_of_transport.map(|v| (v * 100.0).round() / 100.0)
+                );
+            }
+        }
         println!(
             "{t:<9} seed {s}: %cT {:6.1}  conv {:>6}  cT {:.3}  adapted {:.1}/{:.1}",
             r.percent_cot,

@@ -275,6 +275,7 @@ pub fn apply_ekf_override(
         "dither_floor" => cfg.dither_floor = value,
         "convergence_fraction" => cfg.convergence_fraction = value,
         "convergence_cycles" => cfg.convergence_cycles = count(value)? as u32,
+        "trend_window" => cfg.trend_window = count(value)?,
         _ => {
             return Err(LabError::Spec {
                 field: "ekf_overrides",
