@@ -10,9 +10,12 @@ use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
 use terrastride_lab::experiments::{
-    CharacteriseReport, CharacteriseSpec, characterise_on_terrain, optimum_on_terrain, sweep_trials,
+    CharacteriseReport, CharacteriseSpec, characterise_observed, characterise_on_terrain,
+    optimum_on_terrain, sweep_trials,
 };
-use terrastride_lab::record::{LogHeader, McapRecorder};
+use terrastride_lab::record::{
+    DEFAULT_LIVE_PORT, LiveOptions, LogHeader, Outputs, Recorder, Replayed,
+};
 use terrastride_sim::terrain::Terrain;
 
 /// Which objective, on the command line.
@@ -57,6 +60,81 @@ impl TerrainArgs {
             _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
         })
     }
+}
+
+/// Where the streams of a run go: an MCAP file, a live Foxglove connection, or both (one
+/// [`Recorder`] logs every message once; the file and the server are both its sinks).
+#[derive(clap::Args, Debug, Clone)]
+pub struct StreamArgs {
+    /// Record every stream (telemetry, ground truth, goals, cycle records with
+    /// characteristics and gait parameters, frame transforms for Foxglove's 3D panel) to this
+    /// MCAP file (must not exist) and open it in Foxglove; `adapt` and `characterise` logs
+    /// replay with `terrastride replay FILE.mcap`.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Serve the same streams live on Foxglove's WebSocket protocol, paced to real time
+    /// (plant time runs with the wall clock; --live-fast streams as fast as the simulation
+    /// runs). In Foxglove: Open connection → Foxglove WebSocket → ws://127.0.0.1:8765.
+    /// Needs a build with the `live` feature (`cargo build --release --features live`).
+    #[arg(long)]
+    pub live: bool,
+    /// Address the live server binds (127.0.0.1: this machine only; 0.0.0.0: every
+    /// interface).
+    #[arg(
+        long,
+        value_name = "HOST",
+        default_value = "127.0.0.1",
+        requires = "live"
+    )]
+    pub live_host: String,
+    /// Port of the live server (0: any free port; the address is printed).
+    #[arg(long, value_name = "PORT", default_value_t = DEFAULT_LIVE_PORT, requires = "live")]
+    pub live_port: u16,
+    /// Stream live as fast as the simulation runs (5–7× real time), not in real time.
+    #[arg(long, requires = "live")]
+    pub live_fast: bool,
+    /// Start the run only once a Foxglove client has subscribed to a stream.
+    #[arg(long, requires = "live")]
+    pub live_wait: bool,
+}
+
+impl StreamArgs {
+    /// The recorder the arguments ask for, if any: opened, announced on stderr, and (with
+    /// --live-wait) once a live client has subscribed.
+    pub fn open(
+        &self,
+        header: &LogHeader,
+        robot: &RobotDescription,
+    ) -> anyhow::Result<Option<Recorder>> {
+        let outputs = Outputs {
+            mcap: self.record.clone(),
+            live: self.live.then(|| LiveOptions {
+                host: self.live_host.clone(),
+                port: self.live_port,
+                realtime: !self.live_fast,
+            }),
+        };
+        if outputs == Outputs::default() {
+            return Ok(None);
+        }
+        let recorder = Recorder::new(header, robot, &outputs)?;
+        if let Some(url) = recorder.live_url() {
+            eprintln!("live on {url} (in Foxglove: Open connection → Foxglove WebSocket → {url})");
+            if self.live_wait {
+                eprintln!("waiting for a Foxglove client to subscribe");
+                recorder.wait_for_subscriber();
+            }
+        }
+        Ok(Some(recorder))
+    }
+}
+
+/// Finish a recorder (close the file, stop the live server) and say what was written.
+pub fn close_recorder(recorder: Option<Recorder>) -> anyhow::Result<()> {
+    if let Some(path) = recorder.map(Recorder::finish).transpose()?.flatten() {
+        eprintln!("recorded {}", path.display());
+    }
+    Ok(())
 }
 
 fn print_or_pipe(r: std::io::Result<()>) -> anyhow::Result<()> {
@@ -126,11 +204,8 @@ pub struct AdaptArgs {
     /// Print the full report (with the per-cycle trajectory) as JSON.
     #[arg(long)]
     json: bool,
-    /// Record every stream (telemetry, ground truth, goals, cycles with characteristics and
-    /// gait parameters, frame transforms) to this MCAP file (must not exist); open it in
-    /// Foxglove, or replay it with `terrastride replay FILE.mcap`.
-    #[arg(long, value_name = "FILE.mcap")]
-    record: Option<PathBuf>,
+    #[command(flatten)]
+    streams: StreamArgs,
 }
 
 /// Run `adapt`.
@@ -156,11 +231,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         spec: Some(spec.clone()),
         ..header
     };
-    let mut recorder = args
-        .record
-        .as_deref()
-        .map(|path| McapRecorder::create(path, &header, &RobotDescription::phantomx()))
-        .transpose()?;
+    let mut recorder = args.streams.open(&header, &RobotDescription::phantomx())?;
     let b = bar(
         1000,
         "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
@@ -172,11 +243,10 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     };
     let report = terrastride_lab::sim::adapt_observed(terrain, args.seed, &spec, observer, |f| {
         b.set_position((f * 1000.0) as u64)
-    })?;
-    if let Some(r) = recorder {
-        let path = r.finish()?;
-        eprintln!("recorded {}", path.display());
-    }
+    });
+    // Close the log even when the trial failed: what it recorded up to there is intact.
+    close_recorder(recorder)?;
+    let report = report?;
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
@@ -309,6 +379,11 @@ pub struct CharacteriseArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    // With --record or --live the trials run one after another in sweep order (each is a
+    // fresh seeded simulator, so the results are those of the parallel run), each announced
+    // on `/terrastride/trial` with its index and gait.
+    #[command(flatten)]
+    streams: StreamArgs,
 }
 
 /// Run `characterise`.
@@ -333,7 +408,18 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
         trials.len() as u64,
         "characterising {bar:40} {pos}/{len} trials, eta {eta}",
     );
-    let report = characterise_on_terrain(&terrain, args.seed, &spec, &|| b.inc(1))?;
+    let header = LogHeader {
+        sweep: Some(spec.clone()),
+        ..LogHeader::new("characterise", &terrain.name, args.seed)
+    };
+    let report = match args.streams.open(&header, &RobotDescription::phantomx())? {
+        Some(mut recorder) => {
+            let r = characterise_observed(&terrain, args.seed, &spec, &mut recorder, &|| b.inc(1));
+            close_recorder(Some(recorder))?;
+            r?
+        }
+        None => characterise_on_terrain(&terrain, args.seed, &spec, &|| b.inc(1))?,
+    };
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
@@ -566,8 +652,8 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
 // replay
 // ---------------------------------------------------------------------------------------------
 
-/// `replay FILE.mcap`: run the pipeline again from a recorded `adapt` log and check that
-/// every cycle's characteristics and gait parameters come out bit-identical.
+/// `replay FILE.mcap`: run the pipeline again from a recorded `adapt` or `characterise` log
+/// and check that every cycle's characteristics and gait parameters come out bit-identical.
 pub fn replay_mcap(file: &std::path::Path, json: bool) -> anyhow::Result<()> {
     let r = match terrastride_lab::record::replay(file) {
         Ok(r) => r,
@@ -591,38 +677,60 @@ pub fn replay_mcap(file: &std::path::Path, json: bool) -> anyhow::Result<()> {
     print_or_pipe(if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&r)?)
     } else {
-        (|| {
-            writeln!(
-                out,
-                "replayed {}: adapt on {}, objective {}, seed {}",
-                file.display(),
-                r.header.terrain,
-                r.report.objective.name(),
-                r.header.seed
-            )?;
-            writeln!(
-                out,
-                "cycles          {} of {} logged cycle records identical bit for bit",
-                r.identical_cycles, r.logged_cycles
-            )?;
-            if let Some(c) = r.first_difference {
+        print_replay(&mut out, file, &r)
+    })?;
+    if !r.identical() {
+        let (same, logged) = r.cycles();
+        bail!("the replay differs from the log ({same} of {logged} cycles identical)");
+    }
+    Ok(())
+}
+
+fn print_replay(out: &mut impl Write, file: &std::path::Path, r: &Replayed) -> std::io::Result<()> {
+    let h = r.header();
+    let objective = match r {
+        Replayed::Adapt(a) => format!(", objective {}", a.report.objective.name()),
+        Replayed::Characterise(_) => String::new(),
+    };
+    writeln!(
+        out,
+        "replayed {}: {} on {}{objective}, seed {}",
+        file.display(),
+        h.kind,
+        h.terrain,
+        h.seed
+    )?;
+    if let Replayed::Characterise(c) = r {
+        writeln!(
+            out,
+            "trials          {} of {} logged trials identical ({} planned)",
+            c.identical_trials, c.logged_trials, c.planned_trials
+        )?;
+    }
+    let (same, logged) = r.cycles();
+    writeln!(
+        out,
+        "cycles          {same} of {logged} logged cycle records identical bit for bit"
+    )?;
+    match r {
+        Replayed::Adapt(a) => {
+            if let Some(c) = a.first_difference {
                 writeln!(out, "first difference at cycle {c}")?;
             }
             writeln!(
                 out,
                 "%c_T (Eq. 3)    {:.1} %; adapted L_H {:.1} mm, S_L {:.1} mm",
-                r.report.percent_cot, r.report.adapted.leg_height_mm, r.report.adapted.stride_mm
+                a.report.percent_cot, a.report.adapted.leg_height_mm, a.report.adapted.stride_mm
             )
-        })()
-    })?;
-    if r.identical_cycles != r.logged_cycles || r.first_difference.is_some() {
-        bail!(
-            "the replay differs from the log ({} of {} cycles identical)",
-            r.identical_cycles,
-            r.logged_cycles
-        );
+        }
+        Replayed::Characterise(c) => {
+            if let Some((t, cycle)) = c.first_difference {
+                writeln!(out, "first difference in trial {t} at cycle {cycle}")?;
+            }
+            writeln!(out)?;
+            print_characterise(out, &c.report)
+        }
     }
-    Ok(())
 }
 
 fn print_logged_cycles(

@@ -37,8 +37,8 @@ enum Command {
     Fit(fit::FitArgs),
     /// List the Dynamixel servos on a serial bus, with model number and firmware.
     Scan(scan::ScanArgs),
-    /// Replay a log: an MCAP log of `adapt --record` through the pipeline, checked bit for
-    /// bit; or a robot's own CSV log (with a robot map): per-cycle slippage, sinkage and
+    /// Replay a log: an MCAP log of `adapt --record` or `characterise --record` through the
+    /// pipeline, checked bit for bit; or a robot's own CSV log (with a robot map): per-cycle slippage, sinkage and
     /// resistance per leg and robot, cycle periods, gait-phase plots.
     Replay(replay::ReplayArgs),
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and

@@ -1,7 +1,7 @@
 //! `terrastride replay FILE --map MAP`: characterise terrain from a recorded log.
 //!
 //! Dispatches on the file extension: `.csv` is read through a robot map (terrastride-logs);
-//! `.mcap` is issue 4's. Also the `walk --csv` recorder.
+//! `.mcap` (issue 4) re-runs an `adapt` or `characterise` log. Also the `walk --csv` recorder.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -19,7 +19,8 @@ use terrastride_sim::walk::TickRecord;
 /// Replay a recorded log.
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
-    /// The log: a `.mcap` file written by `terrastride adapt --record`, or a `.csv` file
+    /// The log: a `.mcap` file written by `terrastride adapt --record` or `characterise
+    /// --record`, or a `.csv` file
     /// (wide or long format, see README "Replaying your own robot's CSV logs").
     pub file: PathBuf,
     /// Robot map TOML (columns, units, roles, reference joint), or `builtin:phantomx`,
@@ -54,7 +55,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         Some("csv") => run_csv(args),
         Some("mcap") => crate::experiments::replay_mcap(&args.file, args.json),
         _ => bail!(
-            "{}: unknown log type; replay reads .mcap (from `adapt --record`) and .csv (with --map)",
+            "{}: unknown log type; replay reads .mcap (from `adapt --record`, `characterise --record`) and .csv (with --map)",
             args.file.display()
         ),
     }

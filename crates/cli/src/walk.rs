@@ -50,10 +50,9 @@ pub struct WalkArgs {
     /// CSV log, replayable with `terrastride replay FILE --map builtin:phantomx`.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
-    /// Record every stream (telemetry, ground truth, goals, frame transforms for Foxglove's
-    /// 3D panel) to this MCAP file (must not exist).
-    #[arg(long, value_name = "FILE.mcap")]
-    pub record: Option<PathBuf>,
+    // --record, --live: a walk's log has no cycle records; it is for viewing, not replay.
+    #[command(flatten)]
+    pub streams: crate::experiments::StreamArgs,
 }
 
 /// Run the subcommand.
@@ -105,11 +104,7 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         params: Some(params),
         ..terrastride_lab::record::LogHeader::new("walk", &spec.terrain.name, args.seed)
     };
-    let mut mcap = args
-        .record
-        .as_deref()
-        .map(|path| terrastride_lab::record::McapRecorder::create(path, &header, &spec.robot))
-        .transpose()?;
+    let mut recorder = args.streams.open(&header, &spec.robot)?;
     let report = terrastride_sim::walk::run_recorded(
         &spec,
         |f| {
@@ -121,7 +116,7 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
             if let Some(w) = &mut csv {
                 w.record(t, tick);
             }
-            if let Some(m) = &mut mcap {
+            if let Some(m) = &mut recorder {
                 use terrastride_lab::adapt::TrialObserver;
                 let goals = terrastride_gait::plant::JointGoals {
                     time_s: tick.time_s,
@@ -130,11 +125,10 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
                 m.tick(tick.time_s, &goals, t);
             }
         },
-    )?;
-    if let Some(m) = mcap {
-        let path = m.finish()?;
-        eprintln!("recorded {}", path.display());
-    }
+    );
+    // Close the log even when the walk failed: what it recorded up to there is intact.
+    crate::experiments::close_recorder(recorder)?;
+    let report = report?;
     if let Some(w) = csv {
         w.finish()?;
     }

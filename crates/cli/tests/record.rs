@@ -1,34 +1,14 @@
-//! Issue 4: `--record FILE.mcap` on `walk` and `adapt`, and `replay FILE.mcap` from the CLI.
+//! Issue 4: `--record FILE.mcap` on `walk`, `adapt` and `characterise`, and `replay
+//! FILE.mcap` from the CLI.
 
-use std::process::Command;
-
-fn terrastride(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_terrastride"))
-        .args(args)
-        .output()
-        .expect("run terrastride")
-}
+mod common;
+use common::{temp_file, terrastride, walk};
 
 #[test]
 fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
-    let dir = std::env::temp_dir().join(format!("terrastride-cli-record-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let log = dir.join("walk.mcap");
-    let _ = std::fs::remove_file(&log);
+    let log = temp_file("walk.mcap");
     let l = log.to_str().unwrap();
-    let o = terrastride(&[
-        "walk",
-        "--terrain",
-        "concrete",
-        "--leg-height",
-        "30",
-        "--stride",
-        "120",
-        "--duration",
-        "2",
-        "--record",
-        l,
-    ]);
+    let o = terrastride(&walk("2", &["--record", l]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (read, damage) = terrastride_lab::record::read_log(&log);
     assert!(damage.is_none(), "{damage:?}");
@@ -36,19 +16,7 @@ fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
     assert!(read.ticks.len() >= 190, "{} ticks", read.ticks.len());
     assert!(read.ticks.iter().any(|(_, t)| !t.servo.is_empty()));
     // Recording again onto the same file is refused, not overwritten.
-    let o = terrastride(&[
-        "walk",
-        "--terrain",
-        "concrete",
-        "--leg-height",
-        "30",
-        "--stride",
-        "120",
-        "--duration",
-        "1",
-        "--record",
-        l,
-    ]);
+    let o = terrastride(&walk("1", &["--record", l]));
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("exists"));
     // A walk log is for viewing; replay says so.
@@ -56,7 +24,7 @@ fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("walk") && e.contains("adapt"), "{e}");
-    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_file(&log).ok();
 }
 
 #[test]
@@ -68,4 +36,99 @@ fn issue4_cli_adapt_rejects_out_of_bounds_gaits_with_the_bounds() {
     let o = terrastride(&["adapt", "--terrain", "lava"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("concrete"));
+}
+
+#[test]
+fn issue4_live_cli_characterise_records_every_trial_and_replay_reruns_them() {
+    let log = temp_file("sweep.mcap");
+    let l = log.to_str().unwrap();
+    // The smallest sweep: one leg height, one stride, two measured cycles each.
+    let o = terrastride(&[
+        "characterise",
+        "--terrain",
+        "grass",
+        "--leg-heights",
+        "40",
+        "--strides",
+        "90",
+        "--cycles",
+        "2",
+        "--json",
+        "--record",
+        l,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(printed["trials"].as_array().unwrap().len(), 2);
+
+    // A valid MCAP file (every chunk's CRC checked) with the streams and both trials.
+    let bytes = std::fs::read(&log).unwrap();
+    let mut topics = std::collections::BTreeMap::<String, usize>::new();
+    let mut trials = Vec::new();
+    let stream = mcap::MessageStream::new_with_options(
+        &bytes,
+        mcap::read::Options::ValidateChunkCrcs.into(),
+    )
+    .unwrap();
+    for m in stream {
+        let m = m.unwrap();
+        *topics.entry(m.channel.topic.clone()).or_default() += 1;
+        if m.channel.topic == "/terrastride/trial" {
+            trials.push(serde_json::from_slice::<serde_json::Value>(&m.data).unwrap());
+        }
+        if m.channel.topic == "/terrastride/header" {
+            let h: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            assert_eq!(h["kind"], "characterise");
+            assert_eq!(h["sweep"]["cycles"], 2);
+        }
+    }
+    for t in common::TOPICS {
+        assert!(topics.get(t).is_some_and(|&n| n > 0), "no {t}: {topics:?}");
+    }
+    assert_eq!(topics["/terrastride/header"], 1);
+    assert_eq!(topics["/terrastride/trial_result"], 2);
+    let gaits: Vec<(u64, f64, f64)> = trials
+        .iter()
+        .map(|t| {
+            let p = &t["trial"]["params"];
+            (
+                t["trial"]["index"].as_u64().unwrap(),
+                (p["leg_height_m"].as_f64().unwrap() * 1e3).round(),
+                (p["stride_m"].as_f64().unwrap() * 1e3).round(),
+            )
+        })
+        .collect();
+    // L_H 40 at the fixed S_L 120, then S_L 90 at the fixed L_H 30.
+    assert_eq!(gaits, [(0, 40.0, 120.0), (1, 30.0, 90.0)]);
+
+    // Replay walks both trials again over the logged telemetry, bit for bit.
+    let o = terrastride(&["replay", l]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("characterise on grass"), "{out}");
+    assert!(out.contains("2 of 2 logged trials identical"), "{out}");
+    let o = terrastride(&["replay", l, "--json"]);
+    assert!(o.status.success());
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["kind"], "characterise");
+    assert_eq!(r["identical_cycles"], r["logged_cycles"]);
+    // The replayed sweep is the one the run printed.
+    assert_eq!(r["report"]["trials"], printed["trials"]);
+    std::fs::remove_file(&log).ok();
+}
+
+#[cfg(not(feature = "live"))]
+#[test]
+fn issue4_live_without_the_feature_says_how_to_build_it() {
+    let o = terrastride(&walk("1", &["--live"]));
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("`live` feature") && e.contains("--features live"),
+        "{e}"
+    );
 }

@@ -34,6 +34,7 @@ use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
 use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
+use crate::experiments::{SweepTrial, TrialStart};
 
 /// Which objective the gait adapter minimises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -222,6 +223,10 @@ pub struct AdaptReport {
 }
 
 /// Something that watches a trial tick by tick (a recorder, a live view).
+///
+/// A sweep of trials (the characterisation, [`crate::experiments::characterise_observed`])
+/// runs them one after another, each between [`TrialObserver::begin_trial`] and
+/// [`TrialObserver::end_trial`], each on a fresh plant whose time starts again at 0.
 pub trait TrialObserver {
     /// A control tick ended at plant time `now_s`: the goals sent during it and what arrived.
     fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
@@ -230,6 +235,43 @@ pub trait TrialObserver {
     /// A cycle closed.
     fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
         let _ = (record, stage);
+    }
+    /// A trial of a sweep starts (on a fresh plant).
+    fn begin_trial(&mut self, trial: &TrialStart) {
+        let _ = trial;
+    }
+    /// A trial of a sweep ended with this measurement.
+    fn end_trial(&mut self, trial: &SweepTrial) {
+        let _ = trial;
+    }
+}
+
+/// Stand in the CPG's start pose for `settle_s` (a trial's first tick, shown to `observer`).
+pub(crate) fn settle<P: Plant>(
+    plant: &mut P,
+    cpg: &TripodCpg,
+    settle_s: f64,
+    observer: &mut dyn TrialObserver,
+) -> Result<(), LabError> {
+    let plant_err = |e: P::Error| LabError::Plant(e.to_string());
+    let mut telemetry = Telemetry::default();
+    let goals = JointGoals {
+        time_s: plant.time_s(),
+        positions_rad: cpg.joint_goals()?,
+    };
+    plant.send_goals(&goals).map_err(plant_err)?;
+    plant
+        .receive(plant.time_s() + settle_s.max(0.0), &mut telemetry)
+        .map_err(plant_err)?;
+    observer.tick(plant.time_s(), &goals, &telemetry);
+    Ok(())
+}
+
+/// The goals the loop sends at `now_s` (the CPG has advanced to it), for observers.
+pub(crate) fn tick_goals(cpg: &TripodCpg, now_s: f64) -> JointGoals {
+    JointGoals {
+        time_s: now_s,
+        positions_rad: cpg.joint_goals().unwrap_or_default(),
     }
 }
 
@@ -326,18 +368,7 @@ pub fn run_trial<P: Plant>(
     let mut controller = Controller::new(controller_config(robot), &cpg, robot.num_legs())?;
 
     // Settle, standing in the gait's start pose.
-    let mut telemetry = Telemetry::default();
-    let goals = JointGoals {
-        time_s: plant.time_s(),
-        positions_rad: cpg.joint_goals()?,
-    };
-    plant
-        .send_goals(&goals)
-        .map_err(|e| LabError::Plant(e.to_string()))?;
-    plant
-        .receive(plant.time_s() + spec.settle_s, &mut telemetry)
-        .map_err(|e| LabError::Plant(e.to_string()))?;
-    observer.tick(plant.time_s(), &goals, &telemetry);
+    settle(plant, &cpg, spec.settle_s, observer)?;
     let t0 = plant.time_s();
 
     let n_init = i64::from(spec.initial_cycles);
@@ -360,11 +391,7 @@ pub fn run_trial<P: Plant>(
     let mut on_tick = |cpg: &mut TripodCpg, now_s: f64, t: &Telemetry| -> ControlFlow<()> {
         // The CPG has advanced to `now_s`: these are the goals the loop sends at `now_s`, at
         // the start of the next tick.
-        let goals = JointGoals {
-            time_s: now_s,
-            positions_rad: cpg.joint_goals().unwrap_or_default(),
-        };
-        observer.tick(now_s, &goals, t);
+        observer.tick(now_s, &tick_goals(cpg, now_s), t);
         progress(((now_s - t0) / max_s).clamp(0.0, 1.0));
         let records = match controller.on_tick(cpg, now_s, t) {
             Ok(r) => r,

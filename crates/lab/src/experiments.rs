@@ -7,6 +7,7 @@ use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
+use crate::adapt::{NoObserver, TrialObserver};
 use crate::fixed::{FixedReport, walk_fixed};
 use crate::sim::hexapod;
 
@@ -199,16 +200,64 @@ pub fn sweep_trials(spec: &CharacteriseSpec) -> Vec<(Sweep, f64, GaitParams)> {
     v
 }
 
-/// One fixed-gait measurement on the simulator: 0.5 s settling, cycle 1 skipped.
+/// Standing time before a measured fixed gait, s.
+pub const MEASURE_SETTLE_S: f64 = 0.5;
+/// The window of a measured fixed gait starts at this reference cycle (cycle 1, the start
+/// from standing, is skipped).
+pub const MEASURE_FIRST_CYCLE: u32 = 2;
+
+/// One fixed-gait measurement on the simulator: [`MEASURE_SETTLE_S`] settling, the window
+/// from cycle [`MEASURE_FIRST_CYCLE`].
 pub fn measure_gait(
     terrain: &Terrain,
     seed: u64,
     params: GaitParams,
     cycles: u32,
 ) -> Result<FixedReport, LabError> {
+    measure_gait_observed(terrain, seed, params, cycles, &mut NoObserver)
+}
+
+/// [`measure_gait`], watched by `observer`.
+pub fn measure_gait_observed(
+    terrain: &Terrain,
+    seed: u64,
+    params: GaitParams,
+    cycles: u32,
+    observer: &mut dyn TrialObserver,
+) -> Result<FixedReport, LabError> {
     let robot = RobotDescription::phantomx();
     let mut plant = hexapod(terrain.clone(), seed)?;
-    walk_fixed(&mut plant, &robot, params, 0.5, 2, cycles)
+    walk_fixed(
+        &mut plant,
+        &robot,
+        params,
+        MEASURE_SETTLE_S,
+        MEASURE_FIRST_CYCLE,
+        cycles,
+        observer,
+    )
+}
+
+/// A trial of a sweep as it starts: which one, and how it is walked and measured (what a
+/// replay needs to walk it again).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialStart {
+    /// Index in [`sweep_trials`] order, from 0.
+    pub index: u32,
+    /// Trials in the sweep.
+    pub count: u32,
+    /// Which sweep.
+    pub sweep: Sweep,
+    /// The varied parameter's value, mm.
+    pub value_mm: f64,
+    /// The gait walked.
+    pub params: GaitParams,
+    /// Standing time first, s.
+    pub settle_s: f64,
+    /// First reference cycle of the window.
+    pub first_cycle: u32,
+    /// Cycles in the window.
+    pub cycles: u32,
 }
 
 /// Assemble a report from trials run in `sweep_trials` order.
@@ -343,6 +392,44 @@ pub fn characterise_on_terrain(
             })
         })
         .collect::<Result<_, LabError>>()?;
+    Ok(characterise_report(&terrain.name, seed, spec, trials))
+}
+
+/// The characterisation sweep of `spec` on `terrain` with every trial watched by `observer`:
+/// the trials run one after another in [`sweep_trials`] order (so a recording holds them in
+/// that order, whatever the thread count), each between [`TrialObserver::begin_trial`] and
+/// [`TrialObserver::end_trial`]. Each trial is a fresh seeded simulator, so the report equals
+/// [`characterise_on_terrain`]'s.
+pub fn characterise_observed(
+    terrain: &Terrain,
+    seed: u64,
+    spec: &CharacteriseSpec,
+    observer: &mut dyn TrialObserver,
+    progress: &dyn Fn(),
+) -> Result<CharacteriseReport, LabError> {
+    let plan = sweep_trials(spec);
+    let mut trials = Vec::with_capacity(plan.len());
+    for (index, &(sweep, value_mm, params)) in plan.iter().enumerate() {
+        observer.begin_trial(&TrialStart {
+            index: index as u32,
+            count: plan.len() as u32,
+            sweep,
+            value_mm,
+            params,
+            settle_s: MEASURE_SETTLE_S,
+            first_cycle: MEASURE_FIRST_CYCLE,
+            cycles: spec.cycles,
+        });
+        let report = measure_gait_observed(terrain, seed, params, spec.cycles, observer)?;
+        let trial = SweepTrial {
+            sweep,
+            value_mm,
+            report,
+        };
+        observer.end_trial(&trial);
+        progress();
+        trials.push(trial);
+    }
     Ok(characterise_report(&terrain.name, seed, spec, trials))
 }
 

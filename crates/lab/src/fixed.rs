@@ -12,11 +12,13 @@ use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 use terrastride_gait::controller::Controller;
 use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
+use terrastride_gait::plant::{Plant, drive_until};
 use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
-use crate::adapt::{Stage, TrajectoryPoint, WindowReport, controller_config};
+use crate::adapt::{
+    Stage, TrajectoryPoint, TrialObserver, WindowReport, controller_config, settle, tick_goals,
+};
 
 /// A fixed-gait walk's measurement.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,7 +45,9 @@ pub struct Summary {
     pub samples: u64,
 }
 
-/// Walk `params` on `plant` and measure `cycles` cycles after `skip_cycles`.
+/// Walk `params` on `plant` and measure `cycles` cycles after `skip_cycles`, showing every
+/// tick and every cycle (stage `initial`) to `observer` ([`crate::adapt::NoObserver`] for
+/// none).
 pub fn walk_fixed<P: Plant>(
     plant: &mut P,
     robot: &RobotDescription,
@@ -51,6 +55,7 @@ pub fn walk_fixed<P: Plant>(
     settle_s: f64,
     skip_cycles: u32,
     cycles: u32,
+    observer: &mut dyn TrialObserver,
 ) -> Result<FixedReport, LabError> {
     if cycles < 2 {
         return Err(LabError::Spec {
@@ -61,16 +66,7 @@ pub fn walk_fixed<P: Plant>(
     let bounds = GaitBounds::for_robot(robot);
     let mut cpg = TripodCpg::new(robot, params, bounds)?;
     let mut controller = Controller::new(controller_config(robot), &cpg, robot.num_legs())?;
-    let mut telemetry = Telemetry::default();
-    let goals = JointGoals {
-        time_s: plant.time_s(),
-        positions_rad: cpg.joint_goals()?,
-    };
-    let plant_err = |e: P::Error| LabError::Plant(e.to_string());
-    plant.send_goals(&goals).map_err(plant_err)?;
-    plant
-        .receive(plant.time_s() + settle_s.max(0.0), &mut telemetry)
-        .map_err(plant_err)?;
+    settle(plant, &cpg, settle_s, observer)?;
     let from = i64::from(skip_cycles.max(1));
     let to = from + i64::from(cycles);
     let mut points = Vec::new();
@@ -78,18 +74,16 @@ pub fn walk_fixed<P: Plant>(
     let mut failure = None;
     let mut done = false;
     let max_s = f64::from(skip_cycles + cycles + 3) / params.frequency_hz;
-    drive_until(
-        plant,
-        &mut cpg,
-        0.01,
-        max_s,
-        |cpg, now_s, t| match controller.on_tick(cpg, now_s, t) {
+    drive_until(plant, &mut cpg, 0.01, max_s, |cpg, now_s, t| {
+        observer.tick(now_s, &tick_goals(cpg, now_s), t);
+        match controller.on_tick(cpg, now_s, t) {
             Err(e) => {
                 failure = Some(LabError::from(e));
                 ControlFlow::Break(())
             }
             Ok(records) => {
                 for r in records {
+                    observer.cycle(&r, Stage::Initial);
                     if r.cycle >= from && r.cycle < to {
                         for c in Characteristic::ALL {
                             if let Some(e) = r.characteristics.robot.get(c) {
@@ -116,8 +110,8 @@ pub fn walk_fixed<P: Plant>(
                 }
                 ControlFlow::Continue(())
             }
-        },
-    )
+        }
+    })
     .map_err(|e| LabError::Plant(e.to_string()))?;
     if let Some(e) = failure {
         return Err(e);

@@ -6,7 +6,7 @@ use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind, Stage, TrialObserver};
 use terrastride_lab::experiments::{Trend, classify_trend};
 use terrastride_lab::record::{
-    LOG_VERSION, LogHeader, McapRecorder, ReplayError, read_log, replay,
+    LOG_VERSION, LogHeader, Recorder, ReplayError, Replayed, read_log, replay,
 };
 use terrastride_sim::terrain::Terrain;
 
@@ -44,8 +44,9 @@ fn record_trial(path: &std::path::Path, spec: &AdaptSpec) -> terrastride_lab::ad
         seed: 3,
         spec: Some(spec.clone()),
         params: None,
+        sweep: None,
     };
-    let mut rec = McapRecorder::create(path, &header, &RobotDescription::phantomx()).unwrap();
+    let mut rec = Recorder::create(path, &header, &RobotDescription::phantomx()).unwrap();
     let report = terrastride_lab::sim::adapt_observed(
         Terrain::builtin("concrete").unwrap(),
         3,
@@ -63,7 +64,9 @@ fn issue4_replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix(
     let spec = short_spec(ObjectiveKind::Cot);
     let path = temp_path("adapt.mcap");
     let live = record_trial(&path, &spec);
-    let r = replay(&path).unwrap();
+    let Replayed::Adapt(r) = replay(&path).unwrap() else {
+        panic!("an adapt log replays as one")
+    };
     assert!(r.logged_cycles >= 10, "{} cycles logged", r.logged_cycles);
     assert_eq!(r.identical_cycles, r.logged_cycles);
     assert_eq!(r.first_difference, None);
@@ -290,4 +293,86 @@ fn issue4_terrain_change_is_detected_and_readapted() {
     assert!(reconverged - entered < 50.0, "{second:?}");
     // On mulch the adapted leg height rises (its drag layer; optimum L_H 50 mm).
     assert!(second.adapted_mm.unwrap()[0] > first.adapted_mm.unwrap()[0]);
+}
+
+#[test]
+fn issue4_live_characterise_records_trials_in_order_and_replays_bit_identical() {
+    use terrastride_lab::experiments::{
+        CharacteriseSpec, characterise_observed, characterise_on_terrain, sweep_trials,
+    };
+    let spec = CharacteriseSpec {
+        leg_heights_mm: vec![25.0, 45.0],
+        strides_mm: vec![80.0],
+        cycles: 2,
+        ..CharacteriseSpec::default()
+    };
+    let terrain = Terrain::builtin("concrete").unwrap();
+    let path = temp_path("characterise.mcap");
+    let header = LogHeader {
+        sweep: Some(spec.clone()),
+        ..LogHeader::new("characterise", "concrete", 2)
+    };
+    let mut rec = Recorder::create(&path, &header, &RobotDescription::phantomx()).unwrap();
+    let observed = characterise_observed(&terrain, 2, &spec, &mut rec, &|| {}).unwrap();
+    assert_eq!(rec.finish().unwrap().as_deref(), Some(path.as_path()));
+    // Trials one after another give the parallel sweep's report.
+    let parallel = characterise_on_terrain(&terrain, 2, &spec, &|| {}).unwrap();
+    assert_eq!(observed, parallel);
+
+    let (log, damage) = read_log(&path);
+    assert!(damage.is_none(), "{damage:?}");
+    assert_eq!(log.header.as_ref().unwrap().kind, "characterise");
+    assert_eq!(log.header.as_ref().unwrap().sweep.as_ref(), Some(&spec));
+    // Every trial announced, in sweep order, with its gait; its measurement logged at its end.
+    let plan = sweep_trials(&spec);
+    assert_eq!(log.trials.len(), plan.len());
+    for (i, (t, (sweep, value, params))) in log.trials.iter().zip(&plan).enumerate() {
+        assert_eq!(t.start.index as usize, i);
+        assert_eq!(t.start.count as usize, plan.len());
+        assert_eq!(
+            (t.start.sweep, t.start.value_mm, t.start.params),
+            (*sweep, *value, *params)
+        );
+        // The trial's cycle records walk its gait.
+        let end = log
+            .trials
+            .get(i + 1)
+            .map_or(log.cycles.len(), |n| n.first_cycle);
+        assert!(
+            end - t.first_cycle >= 4,
+            "trial {i}: {} cycles",
+            end - t.first_cycle
+        );
+        for (_, c) in &log.cycles[t.first_cycle..end] {
+            assert_eq!(c.walked.leg_height_m, params.leg_height_m);
+            assert_eq!(c.walked.stride_m, params.stride_m);
+        }
+        // Each trial is a fresh plant: its first tick ends after settling.
+        assert!((log.ticks[t.first_tick].0 - t.start.settle_s).abs() < 1e-3);
+    }
+    assert_eq!(log.results, observed.trials);
+    // Log times run on from trial to trial (Foxglove shows them one after another) while the
+    // messages keep plant time.
+    let bytes = std::fs::read(&path).unwrap();
+    let times: Vec<u64> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/telemetry/servo")
+        .map(|m| m.log_time)
+        .collect();
+    assert_eq!(times.len(), log.ticks.len());
+    assert!(times.windows(2).all(|w| w[0] < w[1]), "log times go back");
+
+    let Replayed::Characterise(r) = replay(&path).unwrap() else {
+        panic!("a characterise log replays as one")
+    };
+    assert_eq!(
+        (r.planned_trials, r.logged_trials),
+        (plan.len(), plan.len())
+    );
+    assert_eq!(r.identical_trials, r.logged_trials);
+    assert_eq!(r.identical_cycles, r.logged_cycles);
+    assert_eq!(r.logged_cycles, log.cycles.len());
+    assert_eq!(r.first_difference, None);
+    assert_eq!(r.report, observed);
 }
