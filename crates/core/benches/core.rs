@@ -133,8 +133,9 @@ fn benches(c: &mut Criterion) {
         b.iter(|| black_box(kalman_update(&x, &p, &y, &h, &r).unwrap()))
     });
 
-    // A whole Dual EKF cycle in steady state: window full, three characteristics.
-    for window in [30usize, 60] {
+    // A whole Dual EKF cycle in steady state: window full, three characteristics (and, for
+    // the `cot` objective, the cost of transport with its stack and trend).
+    for (window, with_cot) in [(30usize, false), (60, false), (60, true)] {
         let direct = PowerLawModel::new(ModelForm::Direct, 2);
         let inverse = PowerLawModel::new(ModelForm::Inverse, 2);
         let weights = PerCharacteristic {
@@ -145,10 +146,22 @@ fn benches(c: &mut Criterion) {
         let cfg = DualEkfConfig::new(
             vec![20.0, 20.0],
             vec![50.0, 240.0],
-            Objective::Torque { weights },
+            if with_cot {
+                Objective::Cot
+            } else {
+                Objective::Torque { weights }
+            },
         )
         .unwrap();
         let mut filter = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
+        let cot_for = |ch: &PerCharacteristic<Option<Measurement>>| {
+            let v = |m: &Option<Measurement>| m.map_or(0.0, |m| m.value);
+            with_cot.then(|| Measurement {
+                value: 0.1
+                    + 0.05 * (2.0 * v(&ch.slippage) + 3.0 * v(&ch.sinkage) + v(&ch.resistance)),
+                sigma: None,
+            })
+        };
         let mut k = 0u64;
         let obs_for = |walked: &[f64], k: u64| {
             let wobble = 1.0 + 0.01 * ((k as f64) * 1.7).sin();
@@ -169,20 +182,21 @@ fn benches(c: &mut Criterion) {
             let ch = obs_for(&walked, k);
             filter.step(&CycleObservation {
                 walked_mm: &walked,
+                cot: cot_for(&ch),
                 characteristics: ch,
-                cot: None,
             });
             k += 1;
         }
-        c.bench_function(&format!("dual_ekf_cycle_torque_w{window}"), |b| {
+        let name = if with_cot { "cot" } else { "torque" };
+        c.bench_function(&format!("dual_ekf_cycle_{name}_w{window}"), |b| {
             b.iter(|| {
                 let walked = filter.command_mm().to_vec();
                 let ch = obs_for(&walked, k);
                 k += 1;
                 black_box(filter.step(&CycleObservation {
                     walked_mm: &walked,
+                    cot: cot_for(&ch),
                     characteristics: ch,
-                    cot: None,
                 }))
             })
         });
