@@ -15,6 +15,30 @@ fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
     assert_eq!(read.header.as_ref().unwrap().kind, "walk");
     assert!(read.ticks.len() >= 190, "{} ticks", read.ticks.len());
     assert!(read.ticks.iter().any(|(_, t)| !t.servo.is_empty()));
+    // The CPG's phase every tick: the gait walked, phase advancing at 1 Hz (the walk's
+    // default frequency), cycle by cycle.
+    let bytes = std::fs::read(&log).unwrap();
+    let mut phases = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/gait/phase" {
+            phases.push(serde_json::from_slice::<serde_json::Value>(&m.data).unwrap());
+        }
+    }
+    assert_eq!(phases.len(), read.ticks.len(), "one per tick");
+    let unwrapped = |p: &serde_json::Value| {
+        p["cycle"].as_f64().unwrap() + p["phase_deg"].as_f64().unwrap() / 360.0
+    };
+    for w in phases.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        assert_eq!(a["leg_height_mm"].as_f64().unwrap().round(), 30.0);
+        assert_eq!(a["stride_mm"].as_f64().unwrap().round(), 120.0);
+        assert_eq!(a["leg_phase_deg"].as_array().unwrap().len(), 6);
+        let dt = b["now_s"].as_f64().unwrap() - a["now_s"].as_f64().unwrap();
+        let dphase = unwrapped(b) - unwrapped(a);
+        let hz = a["frequency_hz"].as_f64().unwrap();
+        assert!((dphase - hz * dt).abs() < 1e-9, "{a} → {b}");
+    }
     // Recording again onto the same file is refused, not overwritten.
     let o = terrastride(&walk("1", &["--record", l]));
     assert!(!o.status.success());

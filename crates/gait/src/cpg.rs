@@ -229,6 +229,11 @@ impl TripodCpg {
         }
     }
 
+    /// Number of legs the CPG drives.
+    pub fn num_legs(&self) -> usize {
+        self.legs.len()
+    }
+
     /// Reference phase in cycles, [0, 1).
     pub fn phase_cycles(&self) -> f64 {
         self.phase

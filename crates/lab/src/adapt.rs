@@ -232,6 +232,10 @@ pub trait TrialObserver {
     fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
         let _ = (now_s, goals, telemetry);
     }
+    /// The CPG after the same tick: its phase and the gait it walks.
+    fn gait_phase(&mut self, now_s: f64, phase: &GaitPhase) {
+        let _ = (now_s, phase);
+    }
     /// A cycle closed.
     fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
         let _ = (record, stage);
@@ -268,6 +272,39 @@ pub(crate) fn settle<P: Plant>(
 }
 
 /// The goals the loop sends at `now_s` (the CPG has advanced to it), for observers.
+/// The CPG's phase and gait at a tick (`/gait/phase` in a log).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaitPhase {
+    /// Completed reference (leg 0) cycles.
+    pub cycle: u64,
+    /// Reference phase, degrees in [0, 360).
+    pub phase_deg: f64,
+    /// Each leg's phase, degrees in [0, 360).
+    pub leg_phase_deg: Vec<f64>,
+    /// L_H the CPG walks now, mm.
+    pub leg_height_mm: f64,
+    /// S_L the CPG walks now, mm.
+    pub stride_mm: f64,
+    /// Step frequency, Hz.
+    pub frequency_hz: f64,
+}
+
+impl GaitPhase {
+    /// The state of `cpg` now.
+    pub fn of(cpg: &TripodCpg) -> Self {
+        let phase = cpg.phase();
+        let params = cpg.params();
+        GaitPhase {
+            cycle: phase.cycle,
+            phase_deg: phase.phase_deg,
+            leg_phase_deg: (0..cpg.num_legs()).map(|l| cpg.leg_phase_deg(l)).collect(),
+            leg_height_mm: 1e3 * params.leg_height_m,
+            stride_mm: 1e3 * params.stride_m,
+            frequency_hz: params.frequency_hz,
+        }
+    }
+}
+
 pub(crate) fn tick_goals(cpg: &TripodCpg, now_s: f64) -> JointGoals {
     JointGoals {
         time_s: now_s,
@@ -393,6 +430,7 @@ pub fn run_trial<P: Plant>(
         // The CPG has advanced to `now_s`: these are the goals the loop sends at `now_s`, at
         // the start of the next tick.
         observer.tick(now_s, &tick_goals(cpg, now_s), t);
+        observer.gait_phase(now_s, &GaitPhase::of(cpg));
         progress(((now_s - t0) / max_s).clamp(0.0, 1.0));
         let records = match controller.on_tick(cpg, now_s, t) {
             Ok(r) => r,

@@ -11,6 +11,7 @@
 //! | `/telemetry/bus_current` | JSON | tick | `{tick, now_s, samples}`: bus current readings, A |
 //! | `/ground_truth` | JSON | tick | `{tick, now_s, samples}`: body pose, velocity, feet (slip, sinkage), current |
 //! | `/gait/goals` | JSON | tick | joint goals sent, rad |
+//! | `/gait/phase` | JSON | tick | the CPG's [`GaitPhase`]: reference cycle and phase, every leg's phase, the L_H/S_L/frequency it walks |
 //! | `/gait/cycle` | JSON | cycle | the [`CycleRecord`]: walked L_H/S_L, characteristics with intervals, energy, the Dual EKF's update |
 //! | `/tf` | `foxglove.FrameTransforms` (protobuf) | 20 Hz | world → base_link → each leg's coxa → femur → tibia → foot |
 //!
@@ -52,7 +53,7 @@ use terrastride_gait::controller::CycleRecord;
 use terrastride_gait::plant::{CurrentSample, GroundTruthSample, JointGoals, Plant, Telemetry};
 use terrastride_gait::robot::RobotDescription;
 
-use crate::adapt::{AdaptReport, AdaptSpec, Stage, TrialObserver, run_trial};
+use crate::adapt::{AdaptReport, AdaptSpec, GaitPhase, Stage, TrialObserver, run_trial};
 use crate::experiments::{
     CharacteriseReport, CharacteriseSpec, SweepTrial, TrialStart, characterise_report, sweep_trials,
 };
@@ -111,6 +112,15 @@ struct TickMsg<T> {
 struct CycleMsg {
     stage: Stage,
     record: CycleRecord,
+}
+
+/// `/gait/phase`: the CPG after a tick.
+#[derive(Serialize)]
+struct PhaseMsg<'a> {
+    tick: u64,
+    now_s: f64,
+    #[serde(flatten)]
+    phase: &'a GaitPhase,
 }
 
 /// `/terrastride/trial`: a sweep trial starts at this tick and cycle record of the log.
@@ -278,6 +288,7 @@ pub struct Recorder {
     current: Arc<RawChannel>,
     truth: Arc<RawChannel>,
     goals: Arc<RawChannel>,
+    phase: Arc<RawChannel>,
     cycle: Arc<RawChannel>,
     tf: Channel<FrameTransforms>,
     trial: Option<(Arc<RawChannel>, Arc<RawChannel>)>,
@@ -398,6 +409,7 @@ impl Recorder {
             current: mk("/telemetry/bus_current", "terrastride.CurrentSamples")?,
             truth: mk("/ground_truth", "terrastride.GroundTruth")?,
             goals: mk("/gait/goals", "terrastride.JointGoals")?,
+            phase: mk("/gait/phase", "terrastride.GaitPhase")?,
             cycle: mk("/gait/cycle", "terrastride.CycleRecord")?,
             tf: ChannelBuilder::new("/tf")
                 .context(&ctx)
@@ -619,6 +631,17 @@ impl TrialObserver for Recorder {
         if let Some(p) = &mut self.pacer {
             p.pace(at);
         }
+    }
+
+    fn gait_phase(&mut self, now_s: f64, phase: &GaitPhase) {
+        let at = self.log_time(now_s);
+        let ch = self.phase.clone();
+        let msg = PhaseMsg {
+            tick: self.tick.saturating_sub(1),
+            now_s,
+            phase,
+        };
+        self.log_json(&ch, &msg, at);
     }
 
     fn cycle(&mut self, record: &CycleRecord, stage: Stage) {

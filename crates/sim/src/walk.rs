@@ -179,6 +179,8 @@ pub struct TickRecord<'a> {
     pub time_s: f64,
     /// Goal angles sent at `time_s`, per leg `[coxa, femur, tibia]`, rad.
     pub goals_rad: &'a [[f64; 3]],
+    /// The CPG that computed them (its phase and gait).
+    pub cpg: &'a TripodCpg,
 }
 
 /// [`run`], also handing every control tick's goals and telemetry to `record` (the telemetry
@@ -234,6 +236,7 @@ pub fn run_recorded(
                 &TickRecord {
                     time_s: now,
                     goals_rad: &goals_rad,
+                    cpg,
                 },
             );
         }

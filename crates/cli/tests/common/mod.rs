@@ -6,12 +6,13 @@ use std::process::{Command, Output};
 
 /// The topics of every terrastride log (a sweep's add `/terrastride/trial` and
 /// `/terrastride/trial_result`).
-pub const TOPICS: [&str; 7] = [
+pub const TOPICS: [&str; 8] = [
     "/terrastride/header",
     "/telemetry/servo",
     "/telemetry/bus_current",
     "/ground_truth",
     "/gait/goals",
+    "/gait/phase",
     "/gait/cycle",
     "/tf",
 ];
