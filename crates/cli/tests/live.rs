@@ -1,6 +1,6 @@
 //! Issue 4: `--live` serves the streams on Foxglove's WebSocket protocol (subprotocol
 //! `foxglove.sdk.v1`), from the same channels that `--record` writes to MCAP. Built with
-//! `cargo test -p terrastride --features live --test live`.
+//! `cargo test --workspace --features terrastride/live --test live`.
 #![cfg(feature = "live")]
 
 use std::collections::BTreeMap;
