@@ -123,10 +123,7 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
                     positions_rad: tick.goals_rad.to_vec(),
                 };
                 m.tick(tick.time_s, &goals, t);
-                m.gait_phase(
-                    tick.time_s,
-                    &terrastride_lab::adapt::GaitPhase::of(tick.cpg),
-                );
+                m.gait_phase(tick.time_s, tick.cpg);
             }
         },
     );

@@ -658,10 +658,8 @@ impl CotStack {
 /// Weighted least-squares data of [`best_constrained_fit`].
 #[derive(Clone, Copy)]
 struct Design<'a> {
-    /// Feature columns, column-major, `m` rows each.
+    /// Feature columns, column-major, one row per entry of `z`.
     feats: &'a [f64],
-    /// Rows per column of `feats`.
-    m: usize,
     /// The rows fitted.
     rows: &'a [usize],
     /// Weight `1/σ²` per row.
@@ -726,13 +724,8 @@ fn best_constrained_fit(
     prior_precision: f64,
     noise_scale: f64,
 ) -> Option<ConstrainedFit> {
-    let Design {
-        feats,
-        m,
-        rows,
-        w,
-        z,
-    } = *design;
+    let Design { feats, rows, w, z } = *design;
+    let m = z.len();
     let ColumnKinds {
         nonneg: n_nonneg,
         free: n_free,
@@ -1102,7 +1095,6 @@ impl DualEkf {
         let rows: Vec<usize> = (0..m).collect();
         let models_design = Design {
             feats: &feats,
-            m,
             rows: &rows,
             w: &w,
             z: data.z,
@@ -1155,7 +1147,6 @@ impl DualEkf {
         let prior_precision = (TREND_PRIOR_SD_FRACTION * typical_cot).powi(-2);
         let trend_design = Design {
             feats: &trend_feats,
-            m,
             rows: &recent,
             w: &w,
             z: &residual,

@@ -232,9 +232,10 @@ pub trait TrialObserver {
     fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
         let _ = (now_s, goals, telemetry);
     }
-    /// The CPG after the same tick: its phase and the gait it walks.
-    fn gait_phase(&mut self, now_s: f64, phase: &GaitPhase) {
-        let _ = (now_s, phase);
+    /// The CPG after the same tick (its phase and the gait it walks, [`GaitPhase::of`]).
+    /// Passed as is so that an observer that does not log it costs nothing per tick.
+    fn gait_phase(&mut self, now_s: f64, cpg: &TripodCpg) {
+        let _ = (now_s, cpg);
     }
     /// A cycle closed.
     fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
@@ -430,7 +431,7 @@ pub fn run_trial<P: Plant>(
         // The CPG has advanced to `now_s`: these are the goals the loop sends at `now_s`, at
         // the start of the next tick.
         observer.tick(now_s, &tick_goals(cpg, now_s), t);
-        observer.gait_phase(now_s, &GaitPhase::of(cpg));
+        observer.gait_phase(now_s, cpg);
         progress(((now_s - t0) / max_s).clamp(0.0, 1.0));
         let records = match controller.on_tick(cpg, now_s, t) {
             Ok(r) => r,

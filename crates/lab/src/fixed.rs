@@ -17,8 +17,7 @@ use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
 use crate::adapt::{
-    GaitPhase, Stage, TrajectoryPoint, TrialObserver, WindowReport, controller_config, settle,
-    tick_goals,
+    Stage, TrajectoryPoint, TrialObserver, WindowReport, controller_config, settle, tick_goals,
 };
 
 /// A fixed-gait walk's measurement.
@@ -77,7 +76,7 @@ pub fn walk_fixed<P: Plant>(
     let max_s = f64::from(skip_cycles + cycles + 3) / params.frequency_hz;
     drive_until(plant, &mut cpg, 0.01, max_s, |cpg, now_s, t| {
         observer.tick(now_s, &tick_goals(cpg, now_s), t);
-        observer.gait_phase(now_s, &GaitPhase::of(cpg));
+        observer.gait_phase(now_s, cpg);
         match controller.on_tick(cpg, now_s, t) {
             Err(e) => {
                 failure = Some(LabError::from(e));

@@ -50,6 +50,7 @@ use foxglove::{
 use serde::{Deserialize, Serialize};
 use terrastride_core::telemetry::ServoSample;
 use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::TripodCpg;
 use terrastride_gait::plant::{CurrentSample, GroundTruthSample, JointGoals, Plant, Telemetry};
 use terrastride_gait::robot::RobotDescription;
 
@@ -633,13 +634,13 @@ impl TrialObserver for Recorder {
         }
     }
 
-    fn gait_phase(&mut self, now_s: f64, phase: &GaitPhase) {
+    fn gait_phase(&mut self, now_s: f64, cpg: &TripodCpg) {
         let at = self.log_time(now_s);
         let ch = self.phase.clone();
         let msg = PhaseMsg {
             tick: self.tick.saturating_sub(1),
             now_s,
-            phase,
+            phase: &GaitPhase::of(cpg),
         };
         self.log_json(&ch, &msg, at);
     }
