@@ -31,11 +31,23 @@
 //! - process noise `Q_θ = (0.1 · prior sd)²` so the model can move (fix 2),
 //! - a dither on the walked gait that never dies out: `d = max(0.1 · 0.93^k, 0.03) · range`,
 //!   with signs cycling `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general), reflected where
-//!   `P + d` would leave the bounds (fix 3). On a bound the reflected dither walks `P + d`
-//!   every cycle, so the slope there goes unmeasured; centring the pair `d` inside the bound
-//!   instead freed the synthetic plant of `tests/dual_ekf_cot_trend.rs` from its L_H bound
-//!   in every seed, but on the simulator it cost convergence (one mulch trial unconverged
-//!   after 45 cycles, one concrete trial at 45 s, of 20), so the reflection stays,
+//!   `P + d` would leave the bounds (fix 3, [`DitherAtBound::Reflect`], the default). On a
+//!   bound the reflected dither walks `P + d` every cycle, so the slope there goes
+//!   unmeasured, and in a corner every cycle walks the same gait: the window fills with one
+//!   point and the models never learn the slope that would lead out (on the issue-2
+//!   synthetic plant at 1 % noise, 5 of the 60 runs whose optimum is on the L_H bound froze
+//!   in the (20, 20) mm corner, 12.5–13 % of the range from the optimum).
+//!   [`DitherAtBound::Centre`] walks the pair `d` inside the bound instead, and with a floor
+//!   of 6 % of the range (`dither_floor = 0.06`) it meets three of the issue's four
+//!   synthetic criteria where the default meets none (`tests/dual_ekf_synthetic.rs`; worst
+//!   P error at 1 % noise, torque objective: 12.95 % reflected; centred 11.1 % with a 3 %
+//!   floor, 10.6 % with 5 %, 9.9 % with 6 %, 8.1 % with 7 %). It is not the default because
+//!   on the simulated robot, whose models misfit, it made the convergence test (fix 5)
+//!   fragile: walking S_L 21 mm off its bound every other cycle on the steep side of c_T
+//!   injects variance that the flat L_H direction turns into wander, and of the 20 `cot`
+//!   trials of `reproduce` one (grass, seed 5) missed convergence within 45 cycles (with a
+//!   7 % floor, one concrete trial took 43 s, over the paper's 42.9 s) — though its gait was
+//!   within 0.1 % of the best fixed one,
 //! - `P*` by a coarse grid and a bounded local refinement (fix 4),
 //! - convergence judged on the nominal `P`, dither excluded: `|ΔP_i| < 0.5 % · range_i` for 3
 //!   cycles (fix 5).
@@ -125,6 +137,22 @@ pub enum GaitCorrection {
     Direct,
 }
 
+/// What the excitation dither does near a bound (DESIGN.md §3.4, fix 3; see the module docs
+/// for what each costs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DitherAtBound {
+    /// DESIGN.md's rule: where `P + d` would leave the bounds, walk `P − d`. On a bound both
+    /// signs then walk the same `P + d`, so that parameter stops varying and, once the window
+    /// holds only such cycles, the models learn nothing more about it.
+    Reflect,
+    /// Where `P − d` or `P + d` would leave the bounds, walk the pair centred `d` inside the
+    /// bound (`lo` and `lo + 2d`, or `hi − 2d` and `hi`): the same mean offset as the
+    /// reflection, but the parameter keeps varying by `2d`, so the slope at the bound stays
+    /// measured.
+    Centre,
+}
+
 /// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills DESIGN.md §3.4's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DualEkfConfig {
@@ -170,6 +198,8 @@ pub struct DualEkfConfig {
     pub dither_decay: f64,
     /// Dither: floor, fraction of range.
     pub dither_floor: f64,
+    /// What the dither does where `P ± d` would leave the bounds.
+    pub dither_at_bound: DitherAtBound,
     /// Convergence: nominal change below this fraction of range…
     pub convergence_fraction: f64,
     /// …for this many consecutive cycles.
@@ -219,6 +249,7 @@ impl DualEkfConfig {
             dither_initial: 0.1,
             dither_decay: 0.93,
             dither_floor: 0.03,
+            dither_at_bound: DitherAtBound::Reflect,
             convergence_fraction: 0.005,
             convergence_cycles: 3,
             trend_window: 25,
@@ -1281,10 +1312,12 @@ impl DualEkf {
                 let negative = (gray >> (n - 1 - i)) & 1 == 1;
                 let signed = if negative { -d } else { d };
                 let p = self.nominal[i];
-                let v = if (lo..=hi).contains(&(p + signed)) {
-                    p + signed
-                } else {
-                    p - signed
+                let v = match self.config.dither_at_bound {
+                    DitherAtBound::Reflect if (lo..=hi).contains(&(p + signed)) => p + signed,
+                    DitherAtBound::Reflect => p - signed,
+                    DitherAtBound::Centre if p - d < lo => lo + d + signed,
+                    DitherAtBound::Centre if p + d > hi => hi - d + signed,
+                    DitherAtBound::Centre => p + signed,
                 };
                 clamp_finite(v, lo, hi)
             })

@@ -11,7 +11,7 @@ use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 use terrastride_core::characteristics::PerCharacteristic;
 use terrastride_core::dual_ekf::{
-    CycleObservation, DualEkf, DualEkfConfig, Measurement, Objective,
+    CycleObservation, DitherAtBound, DualEkf, DualEkfConfig, Measurement, Objective,
 };
 use terrastride_core::model::{ModelForm, PowerLawModel};
 
@@ -76,7 +76,15 @@ struct Outcome {
     gap_40: f64,
 }
 
+/// The filter's configuration: its defaults, or the centred dither with a 6 % floor.
+#[derive(Clone, Copy)]
+enum Dither {
+    Default,
+    Centred,
+}
+
 fn run(
+    dither: Dither,
     objective_cot: bool,
     w: &PerCharacteristic<f64>,
     start: [f64; 2],
@@ -91,6 +99,10 @@ fn run(
     };
     let mut cfg = DualEkfConfig::new(LOWER.to_vec(), UPPER.to_vec(), objective).unwrap();
     cfg.default_relative_sigma = noise;
+    if let Dither::Centred = dither {
+        cfg.dither_at_bound = DitherAtBound::Centre;
+        cfg.dither_floor = 0.06;
+    }
     let mut filter = DualEkf::new(cfg, &start).unwrap();
     let mut rng = SmallRng::seed_from_u64(seed);
     let normal = Normal::new(0.0, noise).unwrap();
@@ -141,7 +153,7 @@ struct Campaign {
     worst_gap: f64,
 }
 
-fn campaign(objective_cot: bool, noise: f64) -> Campaign {
+fn campaign(dither: Dither, objective_cot: bool, noise: f64) -> Campaign {
     let mut errors = Vec::new();
     let mut gaps = Vec::new();
     for (wi, w) in WEIGHTINGS.iter().enumerate() {
@@ -150,6 +162,7 @@ fn campaign(objective_cot: bool, noise: f64) -> Campaign {
         for (si, start) in STARTS.iter().enumerate() {
             for seed in 0..20u64 {
                 let o = run(
+                    dither,
                     objective_cot,
                     w,
                     *start,
@@ -199,13 +212,36 @@ fn campaign(objective_cot: bool, noise: f64) -> Campaign {
     c
 }
 
+/// The issue's criteria at 1 % noise: median P error at cycle 60 ≤ 5 % of the range, every
+/// run ≤ 10 %, objective gap at cycle 40 ≤ 2.5 %.
+fn assert_criteria_1pct(c: &Campaign) {
+    assert!(
+        c.median <= 0.05 && c.worst <= 0.10 && c.worst_gap <= 0.025,
+        "median {} worst {} gap {}",
+        c.median,
+        c.worst,
+        c.worst_gap
+    );
+}
+
+/// The issue's criteria at 3 % noise: median P error at cycle 60 ≤ 10 %, objective gap at
+/// cycle 40 ≤ 5 % in every run.
+fn assert_criteria_3pct(c: &Campaign) {
+    assert!(
+        c.median <= 0.10 && c.worst_gap <= 0.05,
+        "median {} gap {}",
+        c.median,
+        c.worst_gap
+    );
+}
+
 // What holds today (regression guards). The issue's full criteria are the ignored tests
 // below: the worst case still fails where the nominal gait settles on a bound that is not the
-// optimum (see the closing note of the session that wrote this, and README "Status").
+// optimum, where the reflected dither stops exciting it (see the `dual_ekf` module docs, fix 3).
 
 #[test]
 fn issue2_dual_ekf_torque_1pct_median_and_gap() {
-    let c = campaign(false, 0.01);
+    let c = campaign(Dither::Default, false, 0.01);
     assert!(c.median <= 0.05, "median P error {}", c.median);
     assert!(
         c.worst_gap <= 0.025,
@@ -216,62 +252,63 @@ fn issue2_dual_ekf_torque_1pct_median_and_gap() {
 
 #[test]
 fn issue2_dual_ekf_torque_3pct_median() {
-    let c = campaign(false, 0.03);
+    let c = campaign(Dither::Default, false, 0.03);
     assert!(c.median <= 0.10, "median P error {}", c.median);
 }
 
 #[test]
 fn issue2_dual_ekf_cot_1pct_median() {
-    let c = campaign(true, 0.01);
+    let c = campaign(Dither::Default, true, 0.01);
     assert!(c.median <= 0.05, "median P error {}", c.median);
 }
 
 #[test]
-#[ignore = "issue 2 open: worst-case P error 13 % > 10 %"]
+#[ignore = "issue 2 open: worst-case P error 12.95 % > 10 % (frozen in the (20, 20) mm corner)"]
 fn issue2_criteria_torque_1pct() {
-    let c = campaign(false, 0.01);
-    assert!(
-        c.median <= 0.05 && c.worst <= 0.10 && c.worst_gap <= 0.025,
-        "median {} worst {} gap {}",
-        c.median,
-        c.worst,
-        c.worst_gap
-    );
+    let c = campaign(Dither::Default, false, 0.01);
+    assert_criteria_1pct(&c);
 }
 
 #[test]
 #[ignore = "issue 2 open: worst objective gap 13 % > 5 %"]
 fn issue2_criteria_torque_3pct() {
-    let c = campaign(false, 0.03);
-    assert!(
-        c.median <= 0.10 && c.worst_gap <= 0.05,
-        "median {} gap {}",
-        c.median,
-        c.worst_gap
-    );
+    let c = campaign(Dither::Default, false, 0.03);
+    assert_criteria_3pct(&c);
 }
 
 #[test]
 #[ignore = "issue 2 open: cot objective worst case settles on a wrong bound"]
 fn issue2_criteria_cot_1pct() {
-    let c = campaign(true, 0.01);
-    assert!(
-        c.median <= 0.05 && c.worst <= 0.10 && c.worst_gap <= 0.025,
-        "median {} worst {} gap {}",
-        c.median,
-        c.worst,
-        c.worst_gap
-    );
+    let c = campaign(Dither::Default, true, 0.01);
+    assert_criteria_1pct(&c);
 }
 
 #[test]
 #[ignore = "issue 2 open: cot objective median 12 % > 10 % at 3 % noise"]
 fn issue2_criteria_cot_3pct() {
-    let c = campaign(true, 0.03);
-    assert!(
-        c.median <= 0.10 && c.worst_gap <= 0.05,
-        "median {} gap {}",
-        c.median,
-        c.worst_gap
-    );
+    let c = campaign(Dither::Default, true, 0.03);
+    assert_criteria_3pct(&c);
+}
+
+// The centred dither at the bounds with a 6 % floor (see the `dual_ekf` module docs, fix 3)
+// meets three of the four criteria; it is an option, not the default, because on the
+// simulated robot it made the convergence test fragile.
+
+#[test]
+fn issue2_centred_dither_meets_the_torque_criteria() {
+    assert_criteria_1pct(&campaign(Dither::Centred, false, 0.01));
+    assert_criteria_3pct(&campaign(Dither::Centred, false, 0.03));
+}
+
+#[test]
+fn issue2_centred_dither_meets_the_cot_3pct_criteria() {
+    let c = campaign(Dither::Centred, true, 0.03);
+    assert_criteria_3pct(&c);
+}
+
+#[test]
+#[ignore = "issue 2 open: centred dither, cot objective at 1 % noise: worst P error 16.4 % > 10 %"]
+fn issue2_centred_dither_cot_1pct_criteria() {
+    let c = campaign(Dither::Centred, true, 0.01);
+    assert_criteria_1pct(&c);
 }

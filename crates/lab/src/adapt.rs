@@ -27,7 +27,7 @@ use std::ops::ControlFlow;
 use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 use terrastride_core::cot::{WindowMeans, percent_cost_of_transport};
-use terrastride_core::dual_ekf::{DualEkfConfig, FilterEvent, Objective};
+use terrastride_core::dual_ekf::{DitherAtBound, DualEkfConfig, FilterEvent, Objective};
 use terrastride_gait::controller::{Controller, ControllerConfig, CycleRecord};
 use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
 use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
@@ -378,6 +378,20 @@ pub fn apply_ekf_override(
         "dither_initial" => cfg.dither_initial = value,
         "dither_decay" => cfg.dither_decay = value,
         "dither_floor" => cfg.dither_floor = value,
+        "dither_centre" => {
+            cfg.dither_at_bound = match count(value)? {
+                0 => DitherAtBound::Reflect,
+                1 => DitherAtBound::Centre,
+                _ => {
+                    return Err(LabError::Spec {
+                        field: "ekf_overrides",
+                        reason: format!(
+                            "dither_centre must be 0 (reflect) or 1 (centre), got {value}"
+                        ),
+                    });
+                }
+            }
+        }
         "convergence_fraction" => cfg.convergence_fraction = value,
         "convergence_cycles" => cfg.convergence_cycles = count(value)? as u32,
         "trend_window" => cfg.trend_window = count(value)?,
@@ -622,4 +636,26 @@ pub fn run_trial<P: Plant>(
         trajectory,
         torque_weights,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn issue2_dither_centre_override_selects_the_rule_and_rejects_other_values() {
+        let bounds = GaitBounds {
+            leg_height_m: [0.02, 0.05],
+            stride_m: [0.02, 0.24],
+            frequency_hz: [0.5, 1.5],
+        };
+        let mut cfg = ekf_config(&bounds, Objective::Cot).unwrap();
+        assert_eq!(cfg.dither_at_bound, DitherAtBound::Reflect);
+        apply_ekf_override(&mut cfg, "dither_centre", 1.0).unwrap();
+        assert_eq!(cfg.dither_at_bound, DitherAtBound::Centre);
+        apply_ekf_override(&mut cfg, "dither_centre", 0.0).unwrap();
+        assert_eq!(cfg.dither_at_bound, DitherAtBound::Reflect);
+        let err = apply_ekf_override(&mut cfg, "dither_centre", 2.0).unwrap_err();
+        assert!(err.to_string().contains("dither_centre"), "{err}");
+    }
 }
