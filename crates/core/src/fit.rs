@@ -87,6 +87,13 @@ pub struct Prior<'a> {
 }
 
 /// The least-squares problem of a (regularised) model fit.
+///
+/// The residuals and the Jacobian of a row need the same powers `P_i^a_i2`, and the solver
+/// asks for the Jacobian only at the point whose residuals it evaluated last
+/// ([`Residuals::jacobian`]); so [`Residuals::residuals`] keeps the powers and the inner sums
+/// `S_j` of every row, with the θ they belong to, and the Jacobian at that θ costs no
+/// exponential. At any other θ the Jacobian computes them afresh; either way it is the same
+/// arithmetic, so the results do not depend on which path was taken.
 pub struct FitProblem<'a> {
     model: PowerLawModel,
     data: FitData<'a>,
@@ -94,12 +101,18 @@ pub struct FitProblem<'a> {
     grad: Vec<f64>,
     /// `ln P` of every row (NaN for a non-positive P), computed once.
     ln_p: Vec<f64>,
+    /// `P_i^a_i2` of every row (row-major, like `ln_p`) at `cached_theta`.
+    powers: Vec<f64>,
+    /// The inner sum `S_j` of every row at `cached_theta`.
+    inner: Vec<f64>,
+    /// The θ of the last residual evaluation (empty before the first).
+    cached_theta: Vec<f64>,
 }
 
 impl<'a> FitProblem<'a> {
     /// The problem for `model` over `data`, with an optional prior.
     pub fn new(model: PowerLawModel, data: FitData<'a>, prior: Option<Prior<'a>>) -> Self {
-        let ln_p = data
+        let ln_p: Vec<f64> = data
             .p_mm
             .iter()
             .map(|&v| if v > 0.0 { v.ln() } else { f64::NAN })
@@ -109,12 +122,11 @@ impl<'a> FitProblem<'a> {
             data,
             prior,
             grad: vec![0.0; model.n_params()],
+            powers: vec![0.0; ln_p.len()],
+            inner: vec![0.0; data.len()],
+            cached_theta: Vec::with_capacity(model.n_params()),
             ln_p,
         }
-    }
-
-    fn ln_row(&self, j: usize) -> &[f64] {
-        &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait]
     }
 }
 
@@ -130,10 +142,16 @@ impl Residuals for FitProblem<'_> {
 
     fn residuals(&mut self, x: &[f64], r: &mut [f64]) {
         let m = self.data.len();
+        let ng = self.data.n_gait;
         for j in 0..m {
-            r[j] =
-                (self.model.value_from_ln(x, self.ln_row(j)) - self.data.z[j]) / self.data.sigma(j);
+            let ln_p = &self.ln_p[j * ng..(j + 1) * ng];
+            let pw = &mut self.powers[j * ng..(j + 1) * ng];
+            let (c, s) = self.model.value_and_powers_from_ln(x, ln_p, pw);
+            self.inner[j] = s;
+            r[j] = (c - self.data.z[j]) / self.data.sigma(j);
         }
+        self.cached_theta.clear();
+        self.cached_theta.extend_from_slice(x);
         if let Some(prior) = self.prior {
             let n = x.len();
             for a in 0..n {
@@ -149,18 +167,34 @@ impl Residuals for FitProblem<'_> {
     fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>) {
         let m = self.data.len();
         let n = x.len();
+        let ng = self.data.n_gait;
+        // Bitwise comparison: the cache is valid only for exactly this θ.
+        let cached = self.cached_theta.len() == n
+            && self
+                .cached_theta
+                .iter()
+                .zip(x)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        let rows = jac.nrows();
+        let js = jac.as_mut_slice();
         for j in 0..m {
-            let ln_p = &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait];
-            self.model.jacobian_theta_from_ln(x, ln_p, &mut self.grad);
+            let ln_p = &self.ln_p[j * ng..(j + 1) * ng];
+            if cached {
+                let pw = &self.powers[j * ng..(j + 1) * ng];
+                self.model
+                    .jacobian_theta_from_powers(x, ln_p, pw, self.inner[j], &mut self.grad);
+            } else {
+                self.model.jacobian_theta_from_ln(x, ln_p, &mut self.grad);
+            }
             let s = self.data.sigma(j);
             for a in 0..n {
-                jac[(j, a)] = self.grad[a] / s;
+                js[a * rows + j] = self.grad[a] / s;
             }
         }
         if let Some(prior) = self.prior {
             for a in 0..n {
                 for b in 0..n {
-                    jac[(m + a, b)] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
+                    js[b * rows + m + a] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
                 }
             }
         }

@@ -169,11 +169,69 @@ impl PowerLawModel {
         let n = self.n_gait;
         let mut s = theta[2 * n];
         for i in 0..n {
-            let ln_p = ln_p[i];
-            let pw = (theta[2 * i + 1] * ln_p).exp();
+            let pw = (theta[2 * i + 1] * ln_p[i]).exp();
             out[2 * i] = pw;
-            out[2 * i + 1] = theta[2 * i] * pw * ln_p;
             s += theta[2 * i] * pw;
+        }
+        self.finish_jacobian_theta(theta, ln_p, s, out)
+    }
+
+    /// `C` from precomputed `ln P_i`, also writing the powers `P_i^a_i2 = exp(a_i2 ln P_i)`
+    /// into `pw` (length `n`) and returning the inner sum `S` beside `C`.
+    ///
+    /// The value and the Jacobian need the same `n` exponentials, the only expensive part of
+    /// either; a least-squares solver evaluates the Jacobian exactly at the last point whose
+    /// residuals it evaluated, so keeping `pw` and `S` from here lets
+    /// [`PowerLawModel::jacobian_theta_from_powers`] skip them. The arithmetic is that of
+    /// [`PowerLawModel::value_from_ln`], operation for operation, so `C` is bit-identical.
+    #[inline]
+    pub fn value_and_powers_from_ln(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &mut [f64],
+    ) -> (f64, f64) {
+        let n = self.n_gait;
+        let mut s = theta[2 * n];
+        for i in 0..n {
+            let p = (theta[2 * i + 1] * ln_p[i]).exp();
+            pw[i] = p;
+            s += theta[2 * i] * p;
+        }
+        let c = match self.form {
+            ModelForm::Direct => s,
+            ModelForm::Inverse => 1.0 / s,
+        };
+        (c, s)
+    }
+
+    /// `∂C/∂θ` in closed form from `ln P_i`, the powers `pw_i = P_i^a_i2` and the inner sum `S`
+    /// at the same θ (as left by [`PowerLawModel::value_and_powers_from_ln`]), into `out`;
+    /// returns `C`. No exponential is evaluated: `∂S/∂a_i1 = pw_i`,
+    /// `∂S/∂a_i2 = a_i1 pw_i ln P_i`, `∂S/∂a_0 = 1`, and the inverse form multiplies by
+    /// `−1/S²`.
+    #[inline]
+    pub fn jacobian_theta_from_powers(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &[f64],
+        s: f64,
+        out: &mut [f64],
+    ) -> f64 {
+        for (o, &p) in out.iter_mut().step_by(2).zip(pw) {
+            *o = p;
+        }
+        self.finish_jacobian_theta(theta, ln_p, s, out)
+    }
+
+    /// The closed-form `∂C/∂θ` with the powers `P_i^a_i2` already in `out[2i]` and the inner
+    /// sum `S`; returns `C`.
+    #[inline]
+    fn finish_jacobian_theta(&self, theta: &[f64], ln_p: &[f64], s: f64, out: &mut [f64]) -> f64 {
+        let n = self.n_gait;
+        for i in 0..n {
+            out[2 * i + 1] = theta[2 * i] * out[2 * i] * ln_p[i];
         }
         out[2 * n] = 1.0;
         match self.form {
