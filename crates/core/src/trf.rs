@@ -514,38 +514,117 @@ fn check_termination(
 }
 
 /// In place Householder QR of the column-major `rows × n` matrix `a`, applying the same
-/// reflections to `qf`; `hv` is scratch of length `rows`. On return the upper triangle of the
-/// first `n` rows of `a` is `R` and `qf = Qᵀ qf`.
-fn householder_qr(a: &mut [f64], rows: usize, n: usize, qf: &mut [f64], hv: &mut [f64]) {
+/// reflections to `qf` (length `rows`). On return the upper triangle of the first `n` rows of
+/// `a` is `R` and `qf = Qᵀ qf`.
+///
+/// Reflection `k` is `H = I − 2 v vᵀ / (vᵀv)` with `v = a_k − α e_k` on rows `k..rows`,
+/// `α = −sign(a_kk) ‖a_k‖`; it maps column `k` to `α e_k` and every later column `c` (and `qf`)
+/// to `c − (2 vᵀc / vᵀv) v`. Each such product is a sum over rows that must be formed in row
+/// order (that fixes its rounding), so a column-at-a-time loop is a chain of dependent
+/// additions, one column after another. Here one pass over the rows forms `vᵀv` and all the
+/// `vᵀc` together (independent chains, each still summed in row order), a second pass applies
+/// all the updates and forms `‖a_{k+1}‖²` of the updated next column on the way; the numbers
+/// are those of the column-at-a-time loop, bit for bit.
+fn householder_qr(a: &mut [f64], rows: usize, n: usize, qf: &mut [f64]) {
+    // `‖a_k‖²` (rows `k..`), carried over from the update pass of reflection `k − 1`.
+    let mut carried: Option<f64> = None;
     for k in 0..n.min(rows) {
-        let col = &a[k * rows + k..(k + 1) * rows];
-        let nrm = norm(col);
+        let (left, right) = a.split_at_mut((k + 1) * rows);
+        let col = &left[k * rows + k..];
+        let nrm = sqrt(carried.take().unwrap_or_else(|| dot(col, col)));
         if nrm == 0.0 {
             continue;
         }
         let alpha = if col[0] > 0.0 { -nrm } else { nrm };
-        let v = &mut hv[k..rows];
-        v.copy_from_slice(col);
-        v[0] -= alpha;
-        let vtv = dot(v, v);
-        if vtv == 0.0 || !vtv.is_finite() {
-            continue;
-        }
-        let scale = 2.0 / vtv;
-        for j in k + 1..n {
-            let cj = &mut a[j * rows + k..(j + 1) * rows];
-            let t = scale * dot(v, cj);
-            for (c, &vi) in cj.iter_mut().zip(v.iter()) {
-                *c -= t * vi;
+        let v0 = col[0] - alpha;
+        // Targets of the reflection: the later columns, then `qf`, each from row `k`.
+        let mut targets = right
+            .chunks_exact_mut(rows)
+            .map(|c| &mut c[k..])
+            .chain(core::iter::once(&mut qf[k..rows]));
+        let mut remaining = n - k;
+        let mut vtv = None;
+        let mut applied = true;
+        while remaining > 0 {
+            let c = remaining.min(MAX_REFLECT_CHUNK);
+            let t = &mut targets;
+            let r = match c {
+                1 => reflect_chunk::<1>(col, v0, vtv, t),
+                2 => reflect_chunk::<2>(col, v0, vtv, t),
+                3 => reflect_chunk::<3>(col, v0, vtv, t),
+                4 => reflect_chunk::<4>(col, v0, vtv, t),
+                5 => reflect_chunk::<5>(col, v0, vtv, t),
+                6 => reflect_chunk::<6>(col, v0, vtv, t),
+                7 => reflect_chunk::<7>(col, v0, vtv, t),
+                _ => reflect_chunk::<MAX_REFLECT_CHUNK>(col, v0, vtv, t),
+            };
+            let Some((vv, next_norm2)) = r else {
+                // `vᵀv` is 0 or not finite: this reflection is skipped (before any update).
+                applied = false;
+                break;
+            };
+            if vtv.is_none() && k + 1 < n {
+                carried = Some(next_norm2);
             }
+            vtv = Some(vv);
+            remaining -= c;
         }
-        let q = &mut qf[k..rows];
-        let t = scale * dot(v, q);
-        for (c, &vi) in q.iter_mut().zip(v.iter()) {
-            *c -= t * vi;
+        if applied {
+            left[k * rows + k] = alpha;
         }
-        a[k * rows + k] = alpha;
     }
+}
+
+/// The most reflection targets [`reflect_chunk`] handles in one pass.
+const MAX_REFLECT_CHUNK: usize = 8;
+
+/// Apply the reflection of [`householder_qr`] with `v = col` (but `v_0 = v0`) to the next `C`
+/// targets, each as long as `col`. `vtv` is `vᵀv` if an earlier chunk formed it.
+///
+/// Returns `None` (and changes nothing) if `vᵀv` is 0 or not finite, else `vᵀv` and the
+/// squared norm of the first target below its first row after the update (the next column's
+/// `‖a_{k+1}‖²` when the first target is column `k + 1`). Every sum starts at `−0.0` and runs in
+/// row order, as [`dot`] does, so each result is bit-identical to a separate `dot`.
+#[inline(always)]
+fn reflect_chunk<'t, const C: usize>(
+    col: &[f64],
+    v0: f64,
+    vtv: Option<f64>,
+    targets: &mut impl Iterator<Item = &'t mut [f64]>,
+) -> Option<(f64, f64)> {
+    let t: [&mut [f64]; C] = core::array::from_fn(|_| {
+        targets
+            .next()
+            .expect("householder_qr counts the targets it asks for")
+    });
+    let len = col.len();
+    let mut vv = v0 * v0 + -0.0;
+    let mut acc: [f64; C] = core::array::from_fn(|c| v0 * t[c][0] + -0.0);
+    for i in 1..len {
+        let vi = col[i];
+        vv += vi * vi;
+        for c in 0..C {
+            acc[c] += vi * t[c][i];
+        }
+    }
+    let vtv = vtv.unwrap_or(vv);
+    if vtv == 0.0 || !vtv.is_finite() {
+        return None;
+    }
+    let scale = 2.0 / vtv;
+    let tau: [f64; C] = core::array::from_fn(|c| scale * acc[c]);
+    for c in 0..C {
+        t[c][0] -= tau[c] * v0;
+    }
+    let mut next_norm2 = -0.0;
+    for i in 1..len {
+        let vi = col[i];
+        for c in 0..C {
+            t[c][i] -= tau[c] * vi;
+        }
+        next_norm2 += t[0][i] * t[0][i];
+    }
+    Some((vtv, next_norm2))
 }
 
 /// One-sided (Hestenes) Jacobi SVD of the column-major `n × n` matrix `w`, in place: on
@@ -651,8 +730,6 @@ struct Work {
     aug: Vec<f64>,
     /// `Qᵀ [r; 0]`.
     qf: Vec<f64>,
-    /// Householder vector.
-    hv: Vec<f64>,
     /// `U Σ` of `R` (n × n), then column norms are the singular values.
     w: Vec<f64>,
     /// `V` (n × n).
@@ -693,7 +770,6 @@ impl Work {
             jh: vec![0.0; m * n],
             aug: vec![0.0; rows * n],
             qf: vec![0.0; rows],
-            hv: vec![0.0; rows],
             w: vec![0.0; n * n],
             vm: vec![0.0; n * n],
             s: vec![0.0; n],
@@ -806,7 +882,7 @@ impl Work {
         }
         self.qf[..m].copy_from_slice(f);
         self.qf[m..].fill(0.0);
-        householder_qr(&mut self.aug, rows, n, &mut self.qf, &mut self.hv);
+        householder_qr(&mut self.aug, rows, n, &mut self.qf);
         for j in 0..n {
             for i in 0..n {
                 self.w[j * n + i] = if i <= j { self.aug[j * rows + i] } else { 0.0 };
@@ -1075,13 +1151,43 @@ fn cl_scaling_vector(
 }
 
 /// `g = Jᵀ f`; returns whether `J` and `g` are finite.
+///
+/// The `n` column products are formed in one pass over the rows, up to
+/// [`MAX_REFLECT_CHUNK`] at a time (independent chains, each summed in row order as [`dot`]
+/// does, so `g` is bit-identical to one `dot` per column).
 fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
     let m = f.len();
     let js = jac.as_slice();
-    for (j, gj) in g.iter_mut().enumerate() {
-        *gj = dot(&js[j * m..(j + 1) * m], f);
+    for (cols, gs) in js
+        .chunks(MAX_REFLECT_CHUNK * m)
+        .zip(g.chunks_mut(MAX_REFLECT_CHUNK))
+    {
+        match gs.len() {
+            1 => column_dots::<1>(cols, f, gs),
+            2 => column_dots::<2>(cols, f, gs),
+            3 => column_dots::<3>(cols, f, gs),
+            4 => column_dots::<4>(cols, f, gs),
+            5 => column_dots::<5>(cols, f, gs),
+            6 => column_dots::<6>(cols, f, gs),
+            7 => column_dots::<7>(cols, f, gs),
+            _ => column_dots::<MAX_REFLECT_CHUNK>(cols, f, gs),
+        }
     }
     all_finite(js) && all_finite(g)
+}
+
+/// `out_c = colsᵀ_c f` for the `C` column-major columns of `cols`, each of length `f.len()`.
+#[inline(always)]
+fn column_dots<const C: usize>(cols: &[f64], f: &[f64], out: &mut [f64]) {
+    let m = f.len();
+    let cols: [&[f64]; C] = core::array::from_fn(|c| &cols[c * m..(c + 1) * m]);
+    let mut acc = [-0.0f64; C];
+    for (i, &fi) in f.iter().enumerate() {
+        for c in 0..C {
+            acc[c] += cols[c][i] * fi;
+        }
+    }
+    out.copy_from_slice(&acc);
 }
 
 fn eval_jacobian<R: Residuals>(
