@@ -537,6 +537,7 @@ impl NormalEquations {
         if nf == 0 {
             return true;
         }
+        // The reduced system `M x = rhs` over the free unknowns, solved at its exact size.
         let mut m = [[0.0; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1];
         for r in 0..nf {
             let a = free[r];
@@ -549,36 +550,76 @@ impl NormalEquations {
             }
             m[r][nf] = rhs;
         }
-        // Gaussian elimination with partial pivoting.
-        for c in 0..nf {
-            let mut piv = c;
-            for r in (c + 1)..nf {
-                if m[r][c].abs() > m[piv][c].abs() {
-                    piv = r;
-                }
-            }
-            if m[piv][c].is_nan() || m[piv][c].abs() <= 1e-300 {
-                return false;
-            }
-            m.swap(c, piv);
-            for r in (c + 1)..nf {
-                let f = m[r][c] / m[c][c];
-                for cc in c..=nf {
-                    m[r][cc] -= f * m[c][cc];
-                }
-            }
+        let mut x = [0.0; MAX_GAIT_PARAMS + 1];
+        let solved = match nf {
+            1 => gauss_solve::<1, 2>(&m, &mut x),
+            2 => gauss_solve::<2, 3>(&m, &mut x),
+            3 => gauss_solve::<3, 4>(&m, &mut x),
+            4 => gauss_solve::<4, 5>(&m, &mut x),
+            5 => gauss_solve::<5, 6>(&m, &mut x),
+            6 => gauss_solve::<6, 7>(&m, &mut x),
+            _ => gauss_solve::<7, 8>(&m, &mut x),
+        };
+        if !solved {
+            return false;
         }
-        for c in (0..nf).rev() {
-            let mut v = m[c][nf];
-            for cc in (c + 1)..nf {
-                v -= m[c][cc] * beta[free[cc]];
-            }
-            let x = v / m[c][c];
-            if !x.is_finite() {
-                return false;
-            }
-            beta[free[c]] = x;
+        for (&f, &xv) in free[..nf].iter().zip(&x) {
+            beta[f] = xv;
         }
         true
     }
+}
+
+/// Solve the `NF × NF` system held in the first `NF` rows of `m` (right-hand side in column
+/// `NF`; `W = NF + 1`) by Gaussian elimination with partial pivoting, into `x[..NF]`.
+/// Returns `false` on a pivot that is NaN or below `1e-300` in magnitude, or a non-finite
+/// solution.
+///
+/// The sizes are compile-time constants so that the loops unroll and the matrix lives in
+/// registers; in particular the row exchange is written as a compare-and-swap against every
+/// candidate row, which keeps every index constant (a swap with a run-time index would send the
+/// rows through memory). The operations, and so the rounding, are those of the textbook loop.
+#[inline(always)]
+fn gauss_solve<const NF: usize, const W: usize>(
+    src: &[[f64; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1],
+    x: &mut [f64; MAX_GAIT_PARAMS + 1],
+) -> bool {
+    debug_assert_eq!(W, NF + 1);
+    let mut m: [[f64; W]; NF] = core::array::from_fn(|r| core::array::from_fn(|c| src[r][c]));
+    for c in 0..NF {
+        let mut piv = c;
+        for r in (c + 1)..NF {
+            if m[r][c].abs() > m[piv][c].abs() {
+                piv = r;
+            }
+        }
+        for r in (c + 1)..NF {
+            if r == piv {
+                let (top, rest) = m.split_at_mut(r);
+                core::mem::swap(&mut top[c], &mut rest[0]);
+            }
+        }
+        let pivot = m[c][c];
+        if pivot.is_nan() || pivot.abs() <= 1e-300 {
+            return false;
+        }
+        for r in (c + 1)..NF {
+            let f = m[r][c] / m[c][c];
+            for cc in c..W {
+                m[r][cc] -= f * m[c][cc];
+            }
+        }
+    }
+    for c in (0..NF).rev() {
+        let mut v = m[c][NF];
+        for cc in (c + 1)..NF {
+            v -= m[c][cc] * x[cc];
+        }
+        let xv = v / m[c][c];
+        if !xv.is_finite() {
+            return false;
+        }
+        x[c] = xv;
+    }
+    true
 }
