@@ -88,23 +88,25 @@ pub struct Prior<'a> {
 
 /// The least-squares problem of a (regularised) model fit.
 ///
-/// The residuals and the Jacobian of a row need the same powers `P_i^a_i2`, and the solver
-/// asks for the Jacobian only at the point whose residuals it evaluated last
-/// ([`Residuals::jacobian`]); so [`Residuals::residuals`] keeps the powers and the inner sums
-/// `S_j` of every row, with the θ they belong to, and the Jacobian at that θ costs no
-/// exponential. At any other θ the Jacobian computes them afresh; either way it is the same
-/// arithmetic, so the results do not depend on which path was taken.
+/// The data are kept column by column (`ln P_i` of all rows together), so that every pass over
+/// the rows is a plain loop over contiguous numbers. The residuals and the Jacobian of a row
+/// need the same powers `P_i^a_i2`, and the solver asks for the Jacobian only at the point
+/// whose residuals it evaluated last ([`Residuals::jacobian`]); so [`Residuals::residuals`]
+/// keeps the powers and the inner sums `S_j`, with the θ they belong to, and the Jacobian at
+/// that θ costs no exponential (at any other θ it computes them afresh, by the same
+/// arithmetic, so the result does not depend on the path).
 pub struct FitProblem<'a> {
     model: PowerLawModel,
     data: FitData<'a>,
     prior: Option<Prior<'a>>,
-    grad: Vec<f64>,
-    /// `ln P` of every row (NaN for a non-positive P), computed once.
+    /// `ln P_i` of row `j` at `[i·m + j]` (NaN for a non-positive P), computed once.
     ln_p: Vec<f64>,
-    /// `P_i^a_i2` of every row (row-major, like `ln_p`) at `cached_theta`.
+    /// `P_i^a_i2` of row `j` at `[i·m + j]`, at `cached_theta`.
     powers: Vec<f64>,
-    /// The inner sum `S_j` of every row at `cached_theta`.
+    /// The inner sums `S_j` at `cached_theta`.
     inner: Vec<f64>,
+    /// The model values `C_j`, then scratch of length `m`.
+    values: Vec<f64>,
     /// The θ of the last residual evaluation (empty before the first).
     cached_theta: Vec<f64>,
 }
@@ -112,21 +114,36 @@ pub struct FitProblem<'a> {
 impl<'a> FitProblem<'a> {
     /// The problem for `model` over `data`, with an optional prior.
     pub fn new(model: PowerLawModel, data: FitData<'a>, prior: Option<Prior<'a>>) -> Self {
-        let ln_p: Vec<f64> = data
-            .p_mm
-            .iter()
-            .map(|&v| if v > 0.0 { v.ln() } else { f64::NAN })
-            .collect();
+        let (m, ng) = (data.len(), data.n_gait);
+        let mut ln_p = vec![f64::NAN; m * ng];
+        for (j, row) in data.p_mm.chunks_exact(ng.max(1)).take(m).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                ln_p[i * m + j] = if v > 0.0 { v.ln() } else { f64::NAN };
+            }
+        }
         Self {
             model,
             data,
             prior,
-            grad: vec![0.0; model.n_params()],
-            powers: vec![0.0; ln_p.len()],
-            inner: vec![0.0; data.len()],
+            powers: vec![0.0; m * ng],
+            inner: vec![0.0; m],
+            values: vec![0.0; m],
             cached_theta: Vec::with_capacity(model.n_params()),
             ln_p,
         }
+    }
+
+    /// Powers, inner sums and values at `x`, remembering `x`.
+    fn evaluate_model(&mut self, x: &[f64]) {
+        self.model.value_batch_from_ln(
+            x,
+            &self.ln_p,
+            &mut self.powers,
+            &mut self.inner,
+            &mut self.values,
+        );
+        self.cached_theta.clear();
+        self.cached_theta.extend_from_slice(x);
     }
 }
 
@@ -142,24 +159,25 @@ impl Residuals for FitProblem<'_> {
 
     fn residuals(&mut self, x: &[f64], r: &mut [f64]) {
         let m = self.data.len();
-        let ng = self.data.n_gait;
-        for j in 0..m {
-            let ln_p = &self.ln_p[j * ng..(j + 1) * ng];
-            let pw = &mut self.powers[j * ng..(j + 1) * ng];
-            let (c, s) = self.model.value_and_powers_from_ln(x, ln_p, pw);
-            self.inner[j] = s;
-            r[j] = (c - self.data.z[j]) / self.data.sigma(j);
+        self.evaluate_model(x);
+        // `(C_j − z_j) / σ_j`; with no σ given it is 1 and the division (exact) is skipped.
+        let (rd, rp) = r.split_at_mut(m);
+        for ((ri, &c), &z) in rd.iter_mut().zip(&self.values).zip(self.data.z) {
+            *ri = c - z;
         }
-        self.cached_theta.clear();
-        self.cached_theta.extend_from_slice(x);
+        if let Some(sigma) = self.data.sigma {
+            for (ri, &s) in rd.iter_mut().zip(sigma) {
+                *ri /= s;
+            }
+        }
         if let Some(prior) = self.prior {
             let n = x.len();
-            for a in 0..n {
+            for (a, ra) in rp.iter_mut().enumerate().take(n) {
                 let mut v = 0.0;
                 for b in 0..=a {
                     v += prior.l_inv[(a, b)] * (x[b] - prior.theta[b]);
                 }
-                r[m + a] = v;
+                *ra = v;
             }
         }
     }
@@ -167,7 +185,6 @@ impl Residuals for FitProblem<'_> {
     fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>) {
         let m = self.data.len();
         let n = x.len();
-        let ng = self.data.n_gait;
         // Bitwise comparison: the cache is valid only for exactly this θ.
         let cached = self.cached_theta.len() == n
             && self
@@ -175,26 +192,32 @@ impl Residuals for FitProblem<'_> {
                 .iter()
                 .zip(x)
                 .all(|(a, b)| a.to_bits() == b.to_bits());
-        let rows = jac.nrows();
+        if !cached {
+            self.evaluate_model(x);
+        }
+        let ld = jac.nrows();
         let js = jac.as_mut_slice();
-        for j in 0..m {
-            let ln_p = &self.ln_p[j * ng..(j + 1) * ng];
-            if cached {
-                let pw = &self.powers[j * ng..(j + 1) * ng];
-                self.model
-                    .jacobian_theta_from_powers(x, ln_p, pw, self.inner[j], &mut self.grad);
-            } else {
-                self.model.jacobian_theta_from_ln(x, ln_p, &mut self.grad);
-            }
-            let s = self.data.sigma(j);
-            for a in 0..n {
-                js[a * rows + j] = self.grad[a] / s;
+        self.model.jacobian_theta_batch(
+            x,
+            &self.ln_p,
+            &self.powers,
+            &self.inner,
+            &mut self.values,
+            js,
+            ld,
+        );
+        // The scratch overwrote the values: the cache now holds powers and sums only.
+        if let Some(sigma) = self.data.sigma {
+            for col in js.chunks_exact_mut(ld) {
+                for (d, &s) in col.iter_mut().zip(sigma) {
+                    *d /= s;
+                }
             }
         }
         if let Some(prior) = self.prior {
             for a in 0..n {
                 for b in 0..n {
-                    js[b * rows + m + a] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
+                    js[b * ld + m + a] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
                 }
             }
         }

@@ -169,69 +169,11 @@ impl PowerLawModel {
         let n = self.n_gait;
         let mut s = theta[2 * n];
         for i in 0..n {
-            let pw = (theta[2 * i + 1] * ln_p[i]).exp();
+            let ln_p = ln_p[i];
+            let pw = (theta[2 * i + 1] * ln_p).exp();
             out[2 * i] = pw;
+            out[2 * i + 1] = theta[2 * i] * pw * ln_p;
             s += theta[2 * i] * pw;
-        }
-        self.finish_jacobian_theta(theta, ln_p, s, out)
-    }
-
-    /// `C` from precomputed `ln P_i`, also writing the powers `P_i^a_i2 = exp(a_i2 ln P_i)`
-    /// into `pw` (length `n`) and returning the inner sum `S` beside `C`.
-    ///
-    /// The value and the Jacobian need the same `n` exponentials, the only expensive part of
-    /// either; a least-squares solver evaluates the Jacobian exactly at the last point whose
-    /// residuals it evaluated, so keeping `pw` and `S` from here lets
-    /// [`PowerLawModel::jacobian_theta_from_powers`] skip them. The arithmetic is that of
-    /// [`PowerLawModel::value_from_ln`], operation for operation, so `C` is bit-identical.
-    #[inline]
-    pub fn value_and_powers_from_ln(
-        &self,
-        theta: &[f64],
-        ln_p: &[f64],
-        pw: &mut [f64],
-    ) -> (f64, f64) {
-        let n = self.n_gait;
-        let mut s = theta[2 * n];
-        for i in 0..n {
-            let p = (theta[2 * i + 1] * ln_p[i]).exp();
-            pw[i] = p;
-            s += theta[2 * i] * p;
-        }
-        let c = match self.form {
-            ModelForm::Direct => s,
-            ModelForm::Inverse => 1.0 / s,
-        };
-        (c, s)
-    }
-
-    /// `∂C/∂θ` in closed form from `ln P_i`, the powers `pw_i = P_i^a_i2` and the inner sum `S`
-    /// at the same θ (as left by [`PowerLawModel::value_and_powers_from_ln`]), into `out`;
-    /// returns `C`. No exponential is evaluated: `∂S/∂a_i1 = pw_i`,
-    /// `∂S/∂a_i2 = a_i1 pw_i ln P_i`, `∂S/∂a_0 = 1`, and the inverse form multiplies by
-    /// `−1/S²`.
-    #[inline]
-    pub fn jacobian_theta_from_powers(
-        &self,
-        theta: &[f64],
-        ln_p: &[f64],
-        pw: &[f64],
-        s: f64,
-        out: &mut [f64],
-    ) -> f64 {
-        for (o, &p) in out.iter_mut().step_by(2).zip(pw) {
-            *o = p;
-        }
-        self.finish_jacobian_theta(theta, ln_p, s, out)
-    }
-
-    /// The closed-form `∂C/∂θ` with the powers `P_i^a_i2` already in `out[2i]` and the inner
-    /// sum `S`; returns `C`.
-    #[inline]
-    fn finish_jacobian_theta(&self, theta: &[f64], ln_p: &[f64], s: f64, out: &mut [f64]) -> f64 {
-        let n = self.n_gait;
-        for i in 0..n {
-            out[2 * i + 1] = theta[2 * i] * out[2 * i] * ln_p[i];
         }
         out[2 * n] = 1.0;
         match self.form {
@@ -240,6 +182,90 @@ impl PowerLawModel {
                 let scale = -1.0 / (s * s);
                 out.iter_mut().for_each(|d| *d *= scale);
                 1.0 / s
+            }
+        }
+    }
+
+    /// `C` at θ for a whole batch of rows, column by column (the least-squares inner loop).
+    ///
+    /// `ln_p` holds `ln P_i` of row `j` at `[i·m + j]` (column-major, `m = inner.len()` rows).
+    /// Writes the powers `P_i^a_i2 = exp(a_i2 ln P_i)` into `pw` (same layout), the inner sums
+    /// `S_j` into `inner` and `C_j` into `value`. The value and the Jacobian need the same
+    /// `n m` exponentials, the only expensive part of either, so keeping `pw` and `S` lets
+    /// [`PowerLawModel::jacobian_theta_batch`] skip them. Each `S_j` is summed in the order of
+    /// [`PowerLawModel::value_from_ln`] (`a_0` first, then `i = 1 … n`), so the numbers are
+    /// bit-identical to it row by row.
+    pub fn value_batch_from_ln(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &mut [f64],
+        inner: &mut [f64],
+        value: &mut [f64],
+    ) {
+        let n = self.n_gait;
+        let m = inner.len();
+        inner.fill(theta[2 * n]);
+        for i in 0..n {
+            let (coef, expo) = (theta[2 * i], theta[2 * i + 1]);
+            let lp = &ln_p[i * m..(i + 1) * m];
+            let p = &mut pw[i * m..(i + 1) * m];
+            for ((pj, &lj), sj) in p.iter_mut().zip(lp).zip(inner.iter_mut()) {
+                let e = (expo * lj).exp();
+                *pj = e;
+                *sj += coef * e;
+            }
+        }
+        match self.form {
+            ModelForm::Direct => value.copy_from_slice(inner),
+            ModelForm::Inverse => {
+                for (v, &sj) in value.iter_mut().zip(inner.iter()) {
+                    *v = 1.0 / sj;
+                }
+            }
+        }
+    }
+
+    /// `∂C/∂θ` for a batch of rows from the powers and inner sums that
+    /// [`PowerLawModel::value_batch_from_ln`] left at the same θ; no exponential is evaluated.
+    ///
+    /// Column `k` of the result (`k = 0 … 2n`) goes to `out[k·ld .. k·ld + m]` (column-major
+    /// with leading dimension `ld ≥ m`, e.g. a Jacobian with more rows below). `scratch` has
+    /// length `m`. `∂S/∂a_i1 = pw_i`, `∂S/∂a_i2 = a_i1 pw_i ln P_i`, `∂S/∂a_0 = 1`; the inverse
+    /// form multiplies each row by `−1/S_j²`. Every entry is formed by the operations of
+    /// [`PowerLawModel::jacobian_theta_from_ln`], so it is bit-identical to it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn jacobian_theta_batch(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &[f64],
+        inner: &[f64],
+        scratch: &mut [f64],
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        let n = self.n_gait;
+        let m = inner.len();
+        for i in 0..n {
+            let coef = theta[2 * i];
+            let lp = &ln_p[i * m..(i + 1) * m];
+            let p = &pw[i * m..(i + 1) * m];
+            out[2 * i * ld..2 * i * ld + m].copy_from_slice(p);
+            let d_exp = &mut out[(2 * i + 1) * ld..(2 * i + 1) * ld + m];
+            for ((d, &pj), &lj) in d_exp.iter_mut().zip(p).zip(lp) {
+                *d = coef * pj * lj;
+            }
+        }
+        out[2 * n * ld..2 * n * ld + m].fill(1.0);
+        if self.form == ModelForm::Inverse {
+            for (sc, &sj) in scratch.iter_mut().zip(inner) {
+                *sc = -1.0 / (sj * sj);
+            }
+            for k in 0..=2 * n {
+                for (d, &sc) in out[k * ld..k * ld + m].iter_mut().zip(scratch.iter()) {
+                    *d *= sc;
+                }
             }
         }
     }
