@@ -373,48 +373,61 @@ pub fn variable_projection_start(
                 + (EXPONENT_BOUNDS.1 - EXPONENT_BOUNDS.0) * g as f64 / (grid - 1) as f64
         })
         .collect();
-    // Column (i, g) = P_i^e_g over the usable rows.
+    // Feature (i, g) = P_i^e_g over the usable rows, as the matrix `x[r·ncol + (i·grid + g)]`
+    // (row-major: one usable row after another), with `wx = w_r x` beside it. `ln P` is taken
+    // once per row and parameter, not once per grid exponent.
     let ncol = n * grid;
-    let mut cols = vec![0.0; ncol * m];
-    for i in 0..n {
-        for (g, &e) in exps.iter().enumerate() {
-            let c = &mut cols[(i * grid + g) * m..(i * grid + g + 1) * m];
-            for (r, &j) in rows.iter().enumerate() {
-                c[r] = (e * data.row(j)[i].ln()).exp();
+    let mut x = vec![0.0; m * ncol];
+    let mut wx = vec![0.0; m * ncol];
+    for (r, &j) in rows.iter().enumerate() {
+        let xr = &mut x[r * ncol..(r + 1) * ncol];
+        let wxr = &mut wx[r * ncol..(r + 1) * ncol];
+        for (i, &p) in data.row(j).iter().enumerate() {
+            let ln_p = p.ln();
+            for (g, &e) in exps.iter().enumerate() {
+                let v = (e * ln_p).exp();
+                xr[i * grid + g] = v;
+                wxr[i * grid + g] = weight[r] * v;
             }
         }
     }
-    let col = |k: usize| &cols[k * m..(k + 1) * m];
-    // Weighted sums needed by every combination: Gram entries, column sums, column·target.
+    // Weighted sums needed by every combination: Gram entries `Σ_r (w_r x_ra) x_rb` (the
+    // diagonal and every pair of exponents of different parameters; two exponents of the same
+    // parameter never meet), column sums `Σ_r w_r x_ra` and column·target `Σ_r (w_r x_ra) t_r`.
+    // Each sum runs over the rows in order from −0.0 (as `Iterator::sum` does); the loop over
+    // rows is the outer one, so the inner loops run over independent sums and vectorise.
     let mut gram = vec![0.0; ncol * ncol];
+    let mut diag = vec![-0.0; ncol];
+    let mut colsum = vec![-0.0; ncol];
+    let mut coltgt = vec![-0.0; ncol];
     for a in 0..ncol {
-        for b in a..ncol {
-            if a / grid == b / grid && a != b {
-                continue; // two exponents of the same parameter never meet
+        let first_other = (a / grid + 1) * grid;
+        gram[a * ncol + first_other..(a + 1) * ncol].fill(-0.0);
+    }
+    for r in 0..m {
+        let xr = &x[r * ncol..(r + 1) * ncol];
+        let wxr = &wx[r * ncol..(r + 1) * ncol];
+        let t = target[r];
+        for a in 0..ncol {
+            diag[a] += wxr[a] * xr[a];
+            colsum[a] += wxr[a];
+            coltgt[a] += wxr[a] * t;
+        }
+        for a in 0..ncol {
+            let first_other = (a / grid + 1) * grid;
+            let w_a = wxr[a];
+            let row = &mut gram[a * ncol + first_other..(a + 1) * ncol];
+            for (g, &xb) in row.iter_mut().zip(&xr[first_other..]) {
+                *g += w_a * xb;
             }
-            let v: f64 = col(a)
-                .iter()
-                .zip(col(b))
-                .zip(&weight)
-                .map(|((x, y), w)| w * x * y)
-                .sum();
-            gram[a * ncol + b] = v;
-            gram[b * ncol + a] = v;
         }
     }
-    let colsum: Vec<f64> = (0..ncol)
-        .map(|a| col(a).iter().zip(&weight).map(|(x, w)| w * x).sum())
-        .collect();
-    let coltgt: Vec<f64> = (0..ncol)
-        .map(|a| {
-            col(a)
-                .iter()
-                .zip(&weight)
-                .zip(&target)
-                .map(|((x, w), t)| w * x * t)
-                .sum()
-        })
-        .collect();
+    for a in 0..ncol {
+        gram[a * ncol + a] = diag[a];
+        for b in (a / grid + 1) * grid..ncol {
+            gram[b * ncol + a] = gram[a * ncol + b];
+        }
+    }
     let sw: f64 = weight.iter().sum();
     let swt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t).sum();
     let swtt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t * t).sum();
