@@ -413,12 +413,14 @@ pub fn variable_projection_start(
             colsum[a] += wxr[a];
             coltgt[a] += wxr[a] * t;
         }
-        for a in 0..ncol {
-            let first_other = (a / grid + 1) * grid;
-            let w_a = wxr[a];
-            let row = &mut gram[a * ncol + first_other..(a + 1) * ncol];
-            for (g, &xb) in row.iter_mut().zip(&xr[first_other..]) {
-                *g += w_a * xb;
+        for gi in 0..n {
+            let first_other = (gi + 1) * grid;
+            for a in gi * grid..first_other {
+                let w_a = wxr[a];
+                let row = &mut gram[a * ncol + first_other..(a + 1) * ncol];
+                for (g, &xb) in row.iter_mut().zip(&xr[first_other..]) {
+                    *g += w_a * xb;
+                }
             }
         }
     }
@@ -432,6 +434,17 @@ pub fn variable_projection_start(
     let swt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t).sum();
     let swtt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t * t).sum();
 
+    // The memo of the subset solves shared by many combinations is sound only if every entry
+    // that a solve or its cost reads is finite (see `SubsetMemo`).
+    let all_finite = gram
+        .iter()
+        .chain(&colsum)
+        .chain(&coltgt)
+        .all(|v| v.is_finite())
+        && sw.is_finite()
+        && swt.is_finite()
+        && swtt.is_finite();
+    let mut memo = SubsetMemo::new(n, grid, all_finite);
     let mut best: Option<ProjectionStart> = None;
     let mut gidx = [0usize; MAX_GAIT_PARAMS];
     let total = grid.pow(n as u32);
@@ -454,7 +467,7 @@ pub fn variable_projection_start(
         }
         sys.a[n][n] = sw;
         sys.c[n] = swt;
-        if let Some(cost) = sys.solve_bounded(&mut beta) {
+        if let Some(cost) = sys.solve_bounded(&mut memo, &gidx, &mut beta) {
             if best.as_ref().is_none_or(|b| cost < b.cost) {
                 let mut theta = vec![0.0; model.n_params()];
                 for i in 0..n {
@@ -474,6 +487,60 @@ pub fn variable_projection_start(
         }
     }
     best
+}
+
+/// One subset solve of [`NormalEquations::solve_bounded`]: whether the reduced system was
+/// solved, its β (zero outside the subset) and the cost of that β.
+#[derive(Clone, Copy)]
+struct SubsetSolve {
+    solved: bool,
+    beta: [f64; MAX_GAIT_PARAMS + 1],
+    cost: f64,
+}
+
+/// The subset solves that do not depend on the whole exponent combination.
+///
+/// A solve with coefficient set `mask` reads only the Gram entries, column sums and
+/// column·target products of the parameters in `mask` (and the offset's sums); so with no
+/// coefficient it is the same for all `grid^n` combinations, and with the one coefficient `i`
+/// it depends on `i`'s exponent only, i.e. there are `1 + n·grid` distinct such solves for each
+/// of the three offset choices instead of `grid^n`. Its cost `βᵀAβ − 2βᵀc + Σwt²` also reads
+/// entries of the other parameters, but only multiplied by their zero β, which adds `±0` to a
+/// sum: for finite entries (checked before use; otherwise nothing is memoised) the cost is the
+/// same number, up to the sign of an exact zero, as the one computed afresh.
+struct SubsetMemo {
+    grid: usize,
+    per_offset: usize,
+    entries: Vec<Option<SubsetSolve>>,
+}
+
+impl SubsetMemo {
+    fn new(n: usize, grid: usize, enabled: bool) -> Self {
+        let per_offset = 1 + n * grid;
+        Self {
+            grid,
+            per_offset,
+            entries: if enabled {
+                vec![None; 3 * per_offset]
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// The memo slot of (`mask`, offset choice `o`) at grid indices `gidx`, if it has one.
+    fn slot(&self, mask: u32, o: usize, gidx: &[usize]) -> Option<usize> {
+        if self.entries.is_empty() || mask.count_ones() > 1 {
+            return None;
+        }
+        let within = if mask == 0 {
+            0
+        } else {
+            let i = mask.trailing_zeros() as usize;
+            1 + i * self.grid + gidx[i]
+        };
+        Some(o * self.per_offset + within)
+    }
 }
 
 /// The normal equations of one exponent combination: unknowns `(β_1 … β_n, β_0)`, with the
@@ -510,17 +577,46 @@ impl NormalEquations {
     /// over a box: if the unconstrained minimum is feasible it is the answer (the common case);
     /// otherwise enumerate which coefficients sit at zero, with the offset free or, where it
     /// leaves its bounds, fixed at the bound it crossed. Returns the cost and writes β.
-    fn solve_bounded(&self, out: &mut [f64; MAX_GAIT_PARAMS + 1]) -> Option<f64> {
+    ///
+    /// `gidx` are the grid indices of this combination's exponents; solves that involve at
+    /// most one coefficient are taken from (and stored in) `memo`.
+    fn solve_bounded(
+        &self,
+        memo: &mut SubsetMemo,
+        gidx: &[usize],
+        out: &mut [f64; MAX_GAIT_PARAMS + 1],
+    ) -> Option<f64> {
         let n = self.n;
         let full = (1u32 << n) - 1;
         let mut best: Option<f64> = None;
-        let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
         // Full mask first: a feasible unconstrained minimum ends the search.
         for mask in core::iter::once(full).chain(0..full) {
-            for offset in [None, Some(OFFSET_BOUNDS.0), Some(OFFSET_BOUNDS.1)] {
-                if !self.solve_subset(mask, offset, &mut beta) {
+            for (o, offset) in [None, Some(OFFSET_BOUNDS.0), Some(OFFSET_BOUNDS.1)]
+                .into_iter()
+                .enumerate()
+            {
+                let slot = memo.slot(mask, o, gidx);
+                let solve = match slot.and_then(|k| memo.entries[k]) {
+                    Some(solve) => solve,
+                    None => {
+                        let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
+                        let solved = self.solve_subset(mask, offset, &mut beta);
+                        let cost = if solved {
+                            self.cost(&beta[..=n])
+                        } else {
+                            f64::NAN
+                        };
+                        let solve = SubsetSolve { solved, beta, cost };
+                        if let Some(k) = slot {
+                            memo.entries[k] = Some(solve);
+                        }
+                        solve
+                    }
+                };
+                if !solve.solved {
                     continue;
                 }
+                let beta = solve.beta;
                 if offset.is_none() && (beta[n] < OFFSET_BOUNDS.0 || beta[n] > OFFSET_BOUNDS.1) {
                     continue; // try the offset at its bounds instead
                 }
@@ -530,7 +626,7 @@ impl NormalEquations {
                     }
                     continue;
                 }
-                let cost = self.cost(&beta[..=n]);
+                let cost = solve.cost;
                 if cost.is_finite() && best.is_none_or(|b| cost < b) {
                     best = Some(cost);
                     out.copy_from_slice(&beta);
