@@ -143,7 +143,7 @@ fn benches(c: &mut Criterion) {
             sinkage: 3.0,
             resistance: 1.0,
         };
-        let cfg = DualEkfConfig::new(
+        let mut cfg = DualEkfConfig::new(
             vec![20.0, 20.0],
             vec![50.0, 240.0],
             if with_cot {
@@ -153,6 +153,9 @@ fn benches(c: &mut Criterion) {
             },
         )
         .unwrap();
+        // The window the bench is named after (the default is 60; without this the `w30`
+        // bench ran with a 60-row window that was still filling while it was measured).
+        cfg.window = window;
         let mut filter = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
         let cot_for = |ch: &PerCharacteristic<Option<Measurement>>| {
             let v = |m: &Option<Measurement>| m.map_or(0.0, |m| m.value);
