@@ -669,28 +669,24 @@ impl NormalEquations {
         if nf == 0 {
             return true;
         }
-        // The reduced system `M x = rhs` over the free unknowns, solved at its exact size.
-        let mut m = [[0.0; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1];
-        for r in 0..nf {
-            let a = free[r];
-            let mut rhs = self.c[a];
+        // The reduced system `M x = rhs` over the free unknowns (`M` the rows and columns
+        // `free` of `a`), solved at its exact size.
+        let mut rhs = [0.0; MAX_GAIT_PARAMS + 1];
+        for (r, &a) in free[..nf].iter().enumerate() {
+            rhs[r] = self.c[a];
             if offset.is_some() {
-                rhs -= self.a[a][n] * beta[n];
+                rhs[r] -= self.a[a][n] * beta[n];
             }
-            for c in 0..nf {
-                m[r][c] = self.a[a][free[c]];
-            }
-            m[r][nf] = rhs;
         }
         let mut x = [0.0; MAX_GAIT_PARAMS + 1];
         let solved = match nf {
-            1 => gauss_solve::<1, 2>(&m, &mut x),
-            2 => gauss_solve::<2, 3>(&m, &mut x),
-            3 => gauss_solve::<3, 4>(&m, &mut x),
-            4 => gauss_solve::<4, 5>(&m, &mut x),
-            5 => gauss_solve::<5, 6>(&m, &mut x),
-            6 => gauss_solve::<6, 7>(&m, &mut x),
-            _ => gauss_solve::<7, 8>(&m, &mut x),
+            1 => gauss_solve::<1, 2>(&self.a, &free, &rhs, &mut x),
+            2 => gauss_solve::<2, 3>(&self.a, &free, &rhs, &mut x),
+            3 => gauss_solve::<3, 4>(&self.a, &free, &rhs, &mut x),
+            4 => gauss_solve::<4, 5>(&self.a, &free, &rhs, &mut x),
+            5 => gauss_solve::<5, 6>(&self.a, &free, &rhs, &mut x),
+            6 => gauss_solve::<6, 7>(&self.a, &free, &rhs, &mut x),
+            _ => gauss_solve::<7, 8>(&self.a, &free, &rhs, &mut x),
         };
         if !solved {
             return false;
@@ -702,8 +698,9 @@ impl NormalEquations {
     }
 }
 
-/// Solve the `NF × NF` system held in the first `NF` rows of `m` (right-hand side in column
-/// `NF`; `W = NF + 1`) by Gaussian elimination with partial pivoting, into `x[..NF]`.
+/// Solve the `NF × NF` system `M x = rhs`, `M_rc = a[free_r][free_c]` (`W = NF + 1` is the
+/// width of `M` with the right-hand side beside it), by Gaussian elimination with partial
+/// pivoting, into `x[..NF]`.
 /// Returns `false` on a pivot that is NaN or below `1e-300` in magnitude, or a non-finite
 /// solution.
 ///
@@ -713,11 +710,15 @@ impl NormalEquations {
 /// rows through memory). The operations, and so the rounding, are those of the textbook loop.
 #[inline(always)]
 fn gauss_solve<const NF: usize, const W: usize>(
-    src: &[[f64; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1],
+    a: &[[f64; MAX_GAIT_PARAMS + 1]; MAX_GAIT_PARAMS + 1],
+    free: &[usize; MAX_GAIT_PARAMS + 1],
+    rhs: &[f64; MAX_GAIT_PARAMS + 1],
     x: &mut [f64; MAX_GAIT_PARAMS + 1],
 ) -> bool {
     debug_assert_eq!(W, NF + 1);
-    let mut m: [[f64; W]; NF] = core::array::from_fn(|r| core::array::from_fn(|c| src[r][c]));
+    let mut m: [[f64; W]; NF] = core::array::from_fn(|r| {
+        core::array::from_fn(|c| if c < NF { a[free[r]][free[c]] } else { rhs[r] })
+    });
     for c in 0..NF {
         let mut piv = c;
         for r in (c + 1)..NF {
