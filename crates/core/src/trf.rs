@@ -1196,7 +1196,9 @@ fn eval_jacobian<R: Residuals>(
     jac: &mut DMatrix<f64>,
 ) -> Result<(), TrfError> {
     let (m, n) = (jac.nrows(), jac.ncols());
-    jac.fill(0.0);
+    // Through the slice: nalgebra's `fill` walks a strided element iterator (several
+    // instructions per entry), the slice's is a `memset`.
+    jac.as_mut_slice().fill(0.0);
     problem.jacobian(x, jac);
     if jac.nrows() != m || jac.ncols() != n {
         return Err(TrfError::JacobianShape {
