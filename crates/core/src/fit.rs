@@ -756,3 +756,69 @@ fn gauss_solve<const NF: usize, const W: usize>(
     }
     true
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Jacobian is the same number whether it reuses the powers of the last residual
+    /// evaluation or computes them (another θ was evaluated last), and both are the per-row
+    /// closed form divided by σ, with the prior's `L⁻¹` below.
+    #[test]
+    fn jacobian_with_and_without_cached_powers_is_the_closed_form() {
+        let p = [20.0, 30.0, 35.5, 120.0, 50.0, 240.0, 27.0, 61.0];
+        let z = [0.5, 0.7, 1.1, 0.6];
+        let sigma = [0.1, 0.2, 0.05, 0.3];
+        let l_inv = DMatrix::from_fn(5, 5, |a, b| {
+            if b <= a {
+                1.0 + (a + 2 * b) as f64
+            } else {
+                0.0
+            }
+        });
+        let prior_theta = [0.01, 1.0, 0.01, 1.0, 0.0];
+        let theta = [0.02, 1.3, 0.001, -1.1, 0.5];
+        for form in [ModelForm::Direct, ModelForm::Inverse] {
+            let model = PowerLawModel::new(form, 2);
+            let data = FitData {
+                n_gait: 2,
+                p_mm: &p,
+                z: &z,
+                sigma: Some(&sigma),
+            };
+            let prior = Prior {
+                theta: &prior_theta,
+                l_inv: &l_inv,
+            };
+            let mut cached_problem = FitProblem::new(model, data, Some(prior));
+            let rows = cached_problem.len();
+            let mut r = vec![0.0; rows];
+            let mut cached = DMatrix::zeros(rows, 5);
+            cached_problem.residuals(&theta, &mut r);
+            cached_problem.jacobian(&theta, &mut cached);
+            let mut fresh_problem = FitProblem::new(model, data, Some(prior));
+            let mut r_other = vec![0.0; rows];
+            fresh_problem.residuals(&[0.03, 0.9, 0.002, 1.2, -0.1], &mut r_other);
+            let mut fresh = DMatrix::zeros(rows, 5);
+            fresh_problem.jacobian(&theta, &mut fresh);
+            for j in 0..4 {
+                let lr = [p[2 * j].ln(), p[2 * j + 1].ln()];
+                let value = model.value_from_ln(&theta, &lr);
+                assert_eq!(r[j].to_bits(), ((value - z[j]) / sigma[j]).to_bits());
+                let mut g = [0.0; 5];
+                model.jacobian_theta_from_ln(&theta, &lr, &mut g);
+                for a in 0..5 {
+                    assert_eq!(cached[(j, a)].to_bits(), (g[a] / sigma[j]).to_bits());
+                    assert_eq!(fresh[(j, a)].to_bits(), cached[(j, a)].to_bits());
+                }
+            }
+            for a in 0..5 {
+                for b in 0..5 {
+                    let want = if b <= a { l_inv[(a, b)] } else { 0.0 };
+                    assert_eq!(cached[(4 + a, b)], want);
+                    assert_eq!(fresh[(4 + a, b)], want);
+                }
+            }
+        }
+    }
+}

@@ -293,3 +293,54 @@ fn power(x: f64, e: f64) -> f64 {
         f64::NAN
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    /// The batch evaluation is the per-row one bit for bit (the fit's results do not depend on
+    /// the layout), and its Jacobian agrees with the complex step.
+    #[test]
+    fn batch_value_and_jacobian_equal_the_per_row_ones() {
+        let rows: [[f64; 2]; 4] = [[20.0, 30.0], [35.5, 120.0], [50.0, 240.0], [27.0, 61.0]];
+        let m = rows.len();
+        let mut ln_p = vec![0.0; 2 * m];
+        for (j, r) in rows.iter().enumerate() {
+            for i in 0..2 {
+                ln_p[i * m + j] = r[i].ln();
+            }
+        }
+        for form in [ModelForm::Direct, ModelForm::Inverse] {
+            let model = PowerLawModel::new(form, 2);
+            let theta = [0.02, 1.3, 0.001, -1.1, 0.5];
+            let (mut pw, mut inner) = (vec![0.0; 2 * m], vec![0.0; m]);
+            let (mut value, mut scratch) = (vec![0.0; m], vec![0.0; m]);
+            model.value_batch_from_ln(&theta, &ln_p, &mut pw, &mut inner, &mut value);
+            let ld = m + 3;
+            let mut jac = vec![f64::NAN; ld * 5];
+            model.jacobian_theta_batch(&theta, &ln_p, &pw, &inner, &mut scratch, &mut jac, ld);
+            for (j, r) in rows.iter().enumerate() {
+                let lr = [r[0].ln(), r[1].ln()];
+                assert_eq!(
+                    value[j].to_bits(),
+                    model.value_from_ln(&theta, &lr).to_bits()
+                );
+                let (mut an, mut cs) = ([0.0; 5], [0.0; 5]);
+                model.jacobian_theta_from_ln(&theta, &lr, &mut an);
+                model.jacobian_theta(&theta, r, &mut cs);
+                for k in 0..5 {
+                    let d = jac[k * ld + j];
+                    assert_eq!(d.to_bits(), an[k].to_bits(), "{form:?} row {j} dθ{k}");
+                    assert!(
+                        (d - cs[k]).abs() <= 1e-12 * cs[k].abs(),
+                        "{form:?} row {j} dθ{k}"
+                    );
+                }
+                for k in 0..5 {
+                    assert!(jac[k * ld + m..(k + 1) * ld].iter().all(|v| v.is_nan()));
+                }
+            }
+        }
+    }
+}
