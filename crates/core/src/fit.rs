@@ -87,34 +87,63 @@ pub struct Prior<'a> {
 }
 
 /// The least-squares problem of a (regularised) model fit.
+///
+/// The data are kept column by column (`ln P_i` of all rows together), so that every pass over
+/// the rows is a plain loop over contiguous numbers. The residuals and the Jacobian of a row
+/// need the same powers `P_i^a_i2`, and the solver asks for the Jacobian only at the point
+/// whose residuals it evaluated last ([`Residuals::jacobian`]); so [`Residuals::residuals`]
+/// keeps the powers and the inner sums `S_j`, with the θ they belong to, and the Jacobian at
+/// that θ costs no exponential (at any other θ it computes them afresh, by the same
+/// arithmetic, so the result does not depend on the path).
 pub struct FitProblem<'a> {
     model: PowerLawModel,
     data: FitData<'a>,
     prior: Option<Prior<'a>>,
-    grad: Vec<f64>,
-    /// `ln P` of every row (NaN for a non-positive P), computed once.
+    /// `ln P_i` of row `j` at `[i·m + j]` (NaN for a non-positive P), computed once.
     ln_p: Vec<f64>,
+    /// `P_i^a_i2` of row `j` at `[i·m + j]`, at `cached_theta`.
+    powers: Vec<f64>,
+    /// The inner sums `S_j` at `cached_theta`.
+    inner: Vec<f64>,
+    /// The model values `C_j`, then scratch of length `m`.
+    values: Vec<f64>,
+    /// The θ of the last residual evaluation (empty before the first).
+    cached_theta: Vec<f64>,
 }
 
 impl<'a> FitProblem<'a> {
     /// The problem for `model` over `data`, with an optional prior.
     pub fn new(model: PowerLawModel, data: FitData<'a>, prior: Option<Prior<'a>>) -> Self {
-        let ln_p = data
-            .p_mm
-            .iter()
-            .map(|&v| if v > 0.0 { v.ln() } else { f64::NAN })
-            .collect();
+        let (m, ng) = (data.len(), data.n_gait);
+        let mut ln_p = vec![f64::NAN; m * ng];
+        for (j, row) in data.p_mm.chunks_exact(ng.max(1)).take(m).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                ln_p[i * m + j] = if v > 0.0 { v.ln() } else { f64::NAN };
+            }
+        }
         Self {
             model,
             data,
             prior,
-            grad: vec![0.0; model.n_params()],
+            powers: vec![0.0; m * ng],
+            inner: vec![0.0; m],
+            values: vec![0.0; m],
+            cached_theta: Vec::with_capacity(model.n_params()),
             ln_p,
         }
     }
 
-    fn ln_row(&self, j: usize) -> &[f64] {
-        &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait]
+    /// Powers, inner sums and values at `x`, remembering `x`.
+    fn evaluate_model(&mut self, x: &[f64]) {
+        self.model.value_batch_from_ln(
+            x,
+            &self.ln_p,
+            &mut self.powers,
+            &mut self.inner,
+            &mut self.values,
+        );
+        self.cached_theta.clear();
+        self.cached_theta.extend_from_slice(x);
     }
 }
 
@@ -130,18 +159,25 @@ impl Residuals for FitProblem<'_> {
 
     fn residuals(&mut self, x: &[f64], r: &mut [f64]) {
         let m = self.data.len();
-        for j in 0..m {
-            r[j] =
-                (self.model.value_from_ln(x, self.ln_row(j)) - self.data.z[j]) / self.data.sigma(j);
+        self.evaluate_model(x);
+        // `(C_j − z_j) / σ_j`; with no σ given it is 1 and the division (exact) is skipped.
+        let (rd, rp) = r.split_at_mut(m);
+        for ((ri, &c), &z) in rd.iter_mut().zip(&self.values).zip(self.data.z) {
+            *ri = c - z;
+        }
+        if let Some(sigma) = self.data.sigma {
+            for (ri, &s) in rd.iter_mut().zip(sigma) {
+                *ri /= s;
+            }
         }
         if let Some(prior) = self.prior {
             let n = x.len();
-            for a in 0..n {
+            for (a, ra) in rp.iter_mut().enumerate().take(n) {
                 let mut v = 0.0;
                 for b in 0..=a {
                     v += prior.l_inv[(a, b)] * (x[b] - prior.theta[b]);
                 }
-                r[m + a] = v;
+                *ra = v;
             }
         }
     }
@@ -149,18 +185,39 @@ impl Residuals for FitProblem<'_> {
     fn jacobian(&mut self, x: &[f64], jac: &mut DMatrix<f64>) {
         let m = self.data.len();
         let n = x.len();
-        for j in 0..m {
-            let ln_p = &self.ln_p[j * self.data.n_gait..(j + 1) * self.data.n_gait];
-            self.model.jacobian_theta_from_ln(x, ln_p, &mut self.grad);
-            let s = self.data.sigma(j);
-            for a in 0..n {
-                jac[(j, a)] = self.grad[a] / s;
+        // Bitwise comparison: the cache is valid only for exactly this θ.
+        let cached = self.cached_theta.len() == n
+            && self
+                .cached_theta
+                .iter()
+                .zip(x)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        if !cached {
+            self.evaluate_model(x);
+        }
+        let ld = jac.nrows();
+        let js = jac.as_mut_slice();
+        self.model.jacobian_theta_batch(
+            x,
+            &self.ln_p,
+            &self.powers,
+            &self.inner,
+            &mut self.values,
+            js,
+            ld,
+        );
+        // The scratch overwrote the values: the cache now holds powers and sums only.
+        if let Some(sigma) = self.data.sigma {
+            for col in js.chunks_exact_mut(ld) {
+                for (d, &s) in col.iter_mut().zip(sigma) {
+                    *d /= s;
+                }
             }
         }
         if let Some(prior) = self.prior {
             for a in 0..n {
                 for b in 0..n {
-                    jac[(m + a, b)] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
+                    js[b * ld + m + a] = if b <= a { prior.l_inv[(a, b)] } else { 0.0 };
                 }
             }
         }
@@ -316,52 +373,78 @@ pub fn variable_projection_start(
                 + (EXPONENT_BOUNDS.1 - EXPONENT_BOUNDS.0) * g as f64 / (grid - 1) as f64
         })
         .collect();
-    // Column (i, g) = P_i^e_g over the usable rows.
+    // Feature (i, g) = P_i^e_g over the usable rows, as the matrix `x[r·ncol + (i·grid + g)]`
+    // (row-major: one usable row after another), with `wx = w_r x` beside it. `ln P` is taken
+    // once per row and parameter, not once per grid exponent.
     let ncol = n * grid;
-    let mut cols = vec![0.0; ncol * m];
-    for i in 0..n {
-        for (g, &e) in exps.iter().enumerate() {
-            let c = &mut cols[(i * grid + g) * m..(i * grid + g + 1) * m];
-            for (r, &j) in rows.iter().enumerate() {
-                c[r] = (e * data.row(j)[i].ln()).exp();
+    let mut x = vec![0.0; m * ncol];
+    let mut wx = vec![0.0; m * ncol];
+    for (r, &j) in rows.iter().enumerate() {
+        let xr = &mut x[r * ncol..(r + 1) * ncol];
+        let wxr = &mut wx[r * ncol..(r + 1) * ncol];
+        for (i, &p) in data.row(j).iter().enumerate() {
+            let ln_p = p.ln();
+            for (g, &e) in exps.iter().enumerate() {
+                let v = (e * ln_p).exp();
+                xr[i * grid + g] = v;
+                wxr[i * grid + g] = weight[r] * v;
             }
         }
     }
-    let col = |k: usize| &cols[k * m..(k + 1) * m];
-    // Weighted sums needed by every combination: Gram entries, column sums, column·target.
+    // Weighted sums needed by every combination: Gram entries `Σ_r (w_r x_ra) x_rb` (the
+    // diagonal and every pair of exponents of different parameters; two exponents of the same
+    // parameter never meet), column sums `Σ_r w_r x_ra` and column·target `Σ_r (w_r x_ra) t_r`.
+    // Each sum runs over the rows in order from −0.0 (as `Iterator::sum` does); the loop over
+    // rows is the outer one, so the inner loops run over independent sums and vectorise.
     let mut gram = vec![0.0; ncol * ncol];
+    let mut diag = vec![-0.0; ncol];
+    let mut colsum = vec![-0.0; ncol];
+    let mut coltgt = vec![-0.0; ncol];
     for a in 0..ncol {
-        for b in a..ncol {
-            if a / grid == b / grid && a != b {
-                continue; // two exponents of the same parameter never meet
+        let first_other = (a / grid + 1) * grid;
+        gram[a * ncol + first_other..(a + 1) * ncol].fill(-0.0);
+    }
+    for r in 0..m {
+        let xr = &x[r * ncol..(r + 1) * ncol];
+        let wxr = &wx[r * ncol..(r + 1) * ncol];
+        let t = target[r];
+        for a in 0..ncol {
+            diag[a] += wxr[a] * xr[a];
+            colsum[a] += wxr[a];
+            coltgt[a] += wxr[a] * t;
+        }
+        for gi in 0..n {
+            let first_other = (gi + 1) * grid;
+            for a in gi * grid..first_other {
+                let w_a = wxr[a];
+                let row = &mut gram[a * ncol + first_other..(a + 1) * ncol];
+                for (g, &xb) in row.iter_mut().zip(&xr[first_other..]) {
+                    *g += w_a * xb;
+                }
             }
-            let v: f64 = col(a)
-                .iter()
-                .zip(col(b))
-                .zip(&weight)
-                .map(|((x, y), w)| w * x * y)
-                .sum();
-            gram[a * ncol + b] = v;
-            gram[b * ncol + a] = v;
         }
     }
-    let colsum: Vec<f64> = (0..ncol)
-        .map(|a| col(a).iter().zip(&weight).map(|(x, w)| w * x).sum())
-        .collect();
-    let coltgt: Vec<f64> = (0..ncol)
-        .map(|a| {
-            col(a)
-                .iter()
-                .zip(&weight)
-                .zip(&target)
-                .map(|((x, w), t)| w * x * t)
-                .sum()
-        })
-        .collect();
+    for a in 0..ncol {
+        gram[a * ncol + a] = diag[a];
+        for b in (a / grid + 1) * grid..ncol {
+            gram[b * ncol + a] = gram[a * ncol + b];
+        }
+    }
     let sw: f64 = weight.iter().sum();
     let swt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t).sum();
     let swtt: f64 = weight.iter().zip(&target).map(|(w, t)| w * t * t).sum();
 
+    // The memo of the subset solves shared by many combinations is sound only if every entry
+    // that a solve or its cost reads is finite (see `SubsetMemo`).
+    let all_finite = gram
+        .iter()
+        .chain(&colsum)
+        .chain(&coltgt)
+        .all(|v| v.is_finite())
+        && sw.is_finite()
+        && swt.is_finite()
+        && swtt.is_finite();
+    let mut memo = SubsetMemo::new(n, grid, all_finite);
     let mut best: Option<ProjectionStart> = None;
     let mut gidx = [0usize; MAX_GAIT_PARAMS];
     let total = grid.pow(n as u32);
@@ -384,7 +467,7 @@ pub fn variable_projection_start(
         }
         sys.a[n][n] = sw;
         sys.c[n] = swt;
-        if let Some(cost) = sys.solve_bounded(&mut beta) {
+        if let Some(cost) = sys.solve_bounded(&mut memo, &gidx, &mut beta) {
             if best.as_ref().is_none_or(|b| cost < b.cost) {
                 let mut theta = vec![0.0; model.n_params()];
                 for i in 0..n {
@@ -404,6 +487,60 @@ pub fn variable_projection_start(
         }
     }
     best
+}
+
+/// One subset solve of [`NormalEquations::solve_bounded`]: whether the reduced system was
+/// solved, its β (zero outside the subset) and the cost of that β.
+#[derive(Clone, Copy)]
+struct SubsetSolve {
+    solved: bool,
+    beta: [f64; MAX_GAIT_PARAMS + 1],
+    cost: f64,
+}
+
+/// The subset solves that do not depend on the whole exponent combination.
+///
+/// A solve with coefficient set `mask` reads only the Gram entries, column sums and
+/// column·target products of the parameters in `mask` (and the offset's sums); so with no
+/// coefficient it is the same for all `grid^n` combinations, and with the one coefficient `i`
+/// it depends on `i`'s exponent only, i.e. there are `1 + n·grid` distinct such solves for each
+/// of the three offset choices instead of `grid^n`. Its cost `βᵀAβ − 2βᵀc + Σwt²` also reads
+/// entries of the other parameters, but only multiplied by their zero β, which adds `±0` to a
+/// sum: for finite entries (checked before use; otherwise nothing is memoised) the cost is the
+/// same number, up to the sign of an exact zero, as the one computed afresh.
+struct SubsetMemo {
+    grid: usize,
+    per_offset: usize,
+    entries: Vec<Option<SubsetSolve>>,
+}
+
+impl SubsetMemo {
+    fn new(n: usize, grid: usize, enabled: bool) -> Self {
+        let per_offset = 1 + n * grid;
+        Self {
+            grid,
+            per_offset,
+            entries: if enabled {
+                vec![None; 3 * per_offset]
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// The memo slot of (`mask`, offset choice `o`) at grid indices `gidx`, if it has one.
+    fn slot(&self, mask: u32, o: usize, gidx: &[usize]) -> Option<usize> {
+        if self.entries.is_empty() || mask.count_ones() > 1 {
+            return None;
+        }
+        let within = if mask == 0 {
+            0
+        } else {
+            let i = mask.trailing_zeros() as usize;
+            1 + i * self.grid + gidx[i]
+        };
+        Some(o * self.per_offset + within)
+    }
 }
 
 /// The normal equations of one exponent combination: unknowns `(β_1 … β_n, β_0)`, with the
@@ -440,17 +577,46 @@ impl NormalEquations {
     /// over a box: if the unconstrained minimum is feasible it is the answer (the common case);
     /// otherwise enumerate which coefficients sit at zero, with the offset free or, where it
     /// leaves its bounds, fixed at the bound it crossed. Returns the cost and writes β.
-    fn solve_bounded(&self, out: &mut [f64; MAX_GAIT_PARAMS + 1]) -> Option<f64> {
+    ///
+    /// `gidx` are the grid indices of this combination's exponents; solves that involve at
+    /// most one coefficient are taken from (and stored in) `memo`.
+    fn solve_bounded(
+        &self,
+        memo: &mut SubsetMemo,
+        gidx: &[usize],
+        out: &mut [f64; MAX_GAIT_PARAMS + 1],
+    ) -> Option<f64> {
         let n = self.n;
         let full = (1u32 << n) - 1;
         let mut best: Option<f64> = None;
-        let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
         // Full mask first: a feasible unconstrained minimum ends the search.
         for mask in core::iter::once(full).chain(0..full) {
-            for offset in [None, Some(OFFSET_BOUNDS.0), Some(OFFSET_BOUNDS.1)] {
-                if !self.solve_subset(mask, offset, &mut beta) {
+            for (o, offset) in [None, Some(OFFSET_BOUNDS.0), Some(OFFSET_BOUNDS.1)]
+                .into_iter()
+                .enumerate()
+            {
+                let slot = memo.slot(mask, o, gidx);
+                let solve = match slot.and_then(|k| memo.entries[k]) {
+                    Some(solve) => solve,
+                    None => {
+                        let mut beta = [0.0; MAX_GAIT_PARAMS + 1];
+                        let solved = self.solve_subset(mask, offset, &mut beta);
+                        let cost = if solved {
+                            self.cost(&beta[..=n])
+                        } else {
+                            f64::NAN
+                        };
+                        let solve = SubsetSolve { solved, beta, cost };
+                        if let Some(k) = slot {
+                            memo.entries[k] = Some(solve);
+                        }
+                        solve
+                    }
+                };
+                if !solve.solved {
                     continue;
                 }
+                let beta = solve.beta;
                 if offset.is_none() && (beta[n] < OFFSET_BOUNDS.0 || beta[n] > OFFSET_BOUNDS.1) {
                     continue; // try the offset at its bounds instead
                 }
@@ -460,7 +626,7 @@ impl NormalEquations {
                     }
                     continue;
                 }
-                let cost = self.cost(&beta[..=n]);
+                let cost = solve.cost;
                 if cost.is_finite() && best.is_none_or(|b| cost < b) {
                     best = Some(cost);
                     out.copy_from_slice(&beta);
@@ -503,48 +669,156 @@ impl NormalEquations {
         if nf == 0 {
             return true;
         }
-        let mut m = [[0.0; MAX_GAIT_PARAMS + 2]; MAX_GAIT_PARAMS + 1];
-        for r in 0..nf {
-            let a = free[r];
-            let mut rhs = self.c[a];
+        // The reduced system `M x = rhs` over the free unknowns (`M` the rows and columns
+        // `free` of `a`), solved at its exact size.
+        let mut rhs = [0.0; MAX_GAIT_PARAMS + 1];
+        for (r, &a) in free[..nf].iter().enumerate() {
+            rhs[r] = self.c[a];
             if offset.is_some() {
-                rhs -= self.a[a][n] * beta[n];
-            }
-            for c in 0..nf {
-                m[r][c] = self.a[a][free[c]];
-            }
-            m[r][nf] = rhs;
-        }
-        // Gaussian elimination with partial pivoting.
-        for c in 0..nf {
-            let mut piv = c;
-            for r in (c + 1)..nf {
-                if m[r][c].abs() > m[piv][c].abs() {
-                    piv = r;
-                }
-            }
-            if m[piv][c].is_nan() || m[piv][c].abs() <= 1e-300 {
-                return false;
-            }
-            m.swap(c, piv);
-            for r in (c + 1)..nf {
-                let f = m[r][c] / m[c][c];
-                for cc in c..=nf {
-                    m[r][cc] -= f * m[c][cc];
-                }
+                rhs[r] -= self.a[a][n] * beta[n];
             }
         }
-        for c in (0..nf).rev() {
-            let mut v = m[c][nf];
-            for cc in (c + 1)..nf {
-                v -= m[c][cc] * beta[free[cc]];
-            }
-            let x = v / m[c][c];
-            if !x.is_finite() {
-                return false;
-            }
-            beta[free[c]] = x;
+        let mut x = [0.0; MAX_GAIT_PARAMS + 1];
+        let solved = match nf {
+            1 => gauss_solve::<1, 2>(&self.a, &free, &rhs, &mut x),
+            2 => gauss_solve::<2, 3>(&self.a, &free, &rhs, &mut x),
+            3 => gauss_solve::<3, 4>(&self.a, &free, &rhs, &mut x),
+            4 => gauss_solve::<4, 5>(&self.a, &free, &rhs, &mut x),
+            5 => gauss_solve::<5, 6>(&self.a, &free, &rhs, &mut x),
+            6 => gauss_solve::<6, 7>(&self.a, &free, &rhs, &mut x),
+            _ => gauss_solve::<7, 8>(&self.a, &free, &rhs, &mut x),
+        };
+        if !solved {
+            return false;
+        }
+        for (&f, &xv) in free[..nf].iter().zip(&x) {
+            beta[f] = xv;
         }
         true
+    }
+}
+
+/// Solve the `NF × NF` system `M x = rhs`, `M_rc = a[free_r][free_c]` (`W = NF + 1` is the
+/// width of `M` with the right-hand side beside it), by Gaussian elimination with partial
+/// pivoting, into `x[..NF]`.
+/// Returns `false` on a pivot that is NaN or below `1e-300` in magnitude, or a non-finite
+/// solution.
+///
+/// The sizes are compile-time constants so that the loops unroll and the matrix lives in
+/// registers; in particular the row exchange is written as a compare-and-swap against every
+/// candidate row, which keeps every index constant (a swap with a run-time index would send the
+/// rows through memory). The operations, and so the rounding, are those of the textbook loop.
+#[inline(always)]
+fn gauss_solve<const NF: usize, const W: usize>(
+    a: &[[f64; MAX_GAIT_PARAMS + 1]; MAX_GAIT_PARAMS + 1],
+    free: &[usize; MAX_GAIT_PARAMS + 1],
+    rhs: &[f64; MAX_GAIT_PARAMS + 1],
+    x: &mut [f64; MAX_GAIT_PARAMS + 1],
+) -> bool {
+    debug_assert_eq!(W, NF + 1);
+    let mut m: [[f64; W]; NF] = core::array::from_fn(|r| {
+        core::array::from_fn(|c| if c < NF { a[free[r]][free[c]] } else { rhs[r] })
+    });
+    for c in 0..NF {
+        let mut piv = c;
+        for r in (c + 1)..NF {
+            if m[r][c].abs() > m[piv][c].abs() {
+                piv = r;
+            }
+        }
+        for r in (c + 1)..NF {
+            if r == piv {
+                let (top, rest) = m.split_at_mut(r);
+                core::mem::swap(&mut top[c], &mut rest[0]);
+            }
+        }
+        let pivot = m[c][c];
+        if pivot.is_nan() || pivot.abs() <= 1e-300 {
+            return false;
+        }
+        for r in (c + 1)..NF {
+            let f = m[r][c] / m[c][c];
+            for cc in c..W {
+                m[r][cc] -= f * m[c][cc];
+            }
+        }
+    }
+    for c in (0..NF).rev() {
+        let mut v = m[c][NF];
+        for cc in (c + 1)..NF {
+            v -= m[c][cc] * x[cc];
+        }
+        let xv = v / m[c][c];
+        if !xv.is_finite() {
+            return false;
+        }
+        x[c] = xv;
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Jacobian is the same number whether it reuses the powers of the last residual
+    /// evaluation or computes them (another θ was evaluated last), and both are the per-row
+    /// closed form divided by σ, with the prior's `L⁻¹` below.
+    #[test]
+    fn jacobian_with_and_without_cached_powers_is_the_closed_form() {
+        let p = [20.0, 30.0, 35.5, 120.0, 50.0, 240.0, 27.0, 61.0];
+        let z = [0.5, 0.7, 1.1, 0.6];
+        let sigma = [0.1, 0.2, 0.05, 0.3];
+        let l_inv = DMatrix::from_fn(5, 5, |a, b| {
+            if b <= a {
+                1.0 + (a + 2 * b) as f64
+            } else {
+                0.0
+            }
+        });
+        let prior_theta = [0.01, 1.0, 0.01, 1.0, 0.0];
+        let theta = [0.02, 1.3, 0.001, -1.1, 0.5];
+        for form in [ModelForm::Direct, ModelForm::Inverse] {
+            let model = PowerLawModel::new(form, 2);
+            let data = FitData {
+                n_gait: 2,
+                p_mm: &p,
+                z: &z,
+                sigma: Some(&sigma),
+            };
+            let prior = Prior {
+                theta: &prior_theta,
+                l_inv: &l_inv,
+            };
+            let mut cached_problem = FitProblem::new(model, data, Some(prior));
+            let rows = cached_problem.len();
+            let mut r = vec![0.0; rows];
+            let mut cached = DMatrix::zeros(rows, 5);
+            cached_problem.residuals(&theta, &mut r);
+            cached_problem.jacobian(&theta, &mut cached);
+            let mut fresh_problem = FitProblem::new(model, data, Some(prior));
+            let mut r_other = vec![0.0; rows];
+            fresh_problem.residuals(&[0.03, 0.9, 0.002, 1.2, -0.1], &mut r_other);
+            let mut fresh = DMatrix::zeros(rows, 5);
+            fresh_problem.jacobian(&theta, &mut fresh);
+            for j in 0..4 {
+                let lr = [p[2 * j].ln(), p[2 * j + 1].ln()];
+                let value = model.value_from_ln(&theta, &lr);
+                assert_eq!(r[j].to_bits(), ((value - z[j]) / sigma[j]).to_bits());
+                let mut g = [0.0; 5];
+                model.jacobian_theta_from_ln(&theta, &lr, &mut g);
+                for a in 0..5 {
+                    assert_eq!(cached[(j, a)].to_bits(), (g[a] / sigma[j]).to_bits());
+                    assert_eq!(fresh[(j, a)].to_bits(), cached[(j, a)].to_bits());
+                }
+            }
+            for a in 0..5 {
+                for b in 0..5 {
+                    let want = if b <= a { l_inv[(a, b)] } else { 0.0 };
+                    assert_eq!(cached[(4 + a, b)], want);
+                    assert_eq!(fresh[(4 + a, b)], want);
+                }
+            }
+        }
     }
 }

@@ -186,6 +186,90 @@ impl PowerLawModel {
         }
     }
 
+    /// `C` at θ for a whole batch of rows, column by column (the least-squares inner loop).
+    ///
+    /// `ln_p` holds `ln P_i` of row `j` at `[i·m + j]` (column-major, `m = inner.len()` rows).
+    /// Writes the powers `P_i^a_i2 = exp(a_i2 ln P_i)` into `pw` (same layout), the inner sums
+    /// `S_j` into `inner` and `C_j` into `value`. The value and the Jacobian need the same
+    /// `n m` exponentials, the only expensive part of either, so keeping `pw` and `S` lets
+    /// [`PowerLawModel::jacobian_theta_batch`] skip them. Each `S_j` is summed in the order of
+    /// [`PowerLawModel::value_from_ln`] (`a_0` first, then `i = 1 … n`), so the numbers are
+    /// bit-identical to it row by row.
+    pub fn value_batch_from_ln(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &mut [f64],
+        inner: &mut [f64],
+        value: &mut [f64],
+    ) {
+        let n = self.n_gait;
+        let m = inner.len();
+        inner.fill(theta[2 * n]);
+        for i in 0..n {
+            let (coef, expo) = (theta[2 * i], theta[2 * i + 1]);
+            let lp = &ln_p[i * m..(i + 1) * m];
+            let p = &mut pw[i * m..(i + 1) * m];
+            for ((pj, &lj), sj) in p.iter_mut().zip(lp).zip(inner.iter_mut()) {
+                let e = (expo * lj).exp();
+                *pj = e;
+                *sj += coef * e;
+            }
+        }
+        match self.form {
+            ModelForm::Direct => value.copy_from_slice(inner),
+            ModelForm::Inverse => {
+                for (v, &sj) in value.iter_mut().zip(inner.iter()) {
+                    *v = 1.0 / sj;
+                }
+            }
+        }
+    }
+
+    /// `∂C/∂θ` for a batch of rows from the powers and inner sums that
+    /// [`PowerLawModel::value_batch_from_ln`] left at the same θ; no exponential is evaluated.
+    ///
+    /// Column `k` of the result (`k = 0 … 2n`) goes to `out[k·ld .. k·ld + m]` (column-major
+    /// with leading dimension `ld ≥ m`, e.g. a Jacobian with more rows below). `scratch` has
+    /// length `m`. `∂S/∂a_i1 = pw_i`, `∂S/∂a_i2 = a_i1 pw_i ln P_i`, `∂S/∂a_0 = 1`; the inverse
+    /// form multiplies each row by `−1/S_j²`. Every entry is formed by the operations of
+    /// [`PowerLawModel::jacobian_theta_from_ln`], so it is bit-identical to it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn jacobian_theta_batch(
+        &self,
+        theta: &[f64],
+        ln_p: &[f64],
+        pw: &[f64],
+        inner: &[f64],
+        scratch: &mut [f64],
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        let n = self.n_gait;
+        let m = inner.len();
+        for i in 0..n {
+            let coef = theta[2 * i];
+            let lp = &ln_p[i * m..(i + 1) * m];
+            let p = &pw[i * m..(i + 1) * m];
+            out[2 * i * ld..2 * i * ld + m].copy_from_slice(p);
+            let d_exp = &mut out[(2 * i + 1) * ld..(2 * i + 1) * ld + m];
+            for ((d, &pj), &lj) in d_exp.iter_mut().zip(p).zip(lp) {
+                *d = coef * pj * lj;
+            }
+        }
+        out[2 * n * ld..2 * n * ld + m].fill(1.0);
+        if self.form == ModelForm::Inverse {
+            for (sc, &sj) in scratch.iter_mut().zip(inner) {
+                *sc = -1.0 / (sj * sj);
+            }
+            for k in 0..=2 * n {
+                for (d, &sc) in out[k * ld..k * ld + m].iter_mut().zip(scratch.iter()) {
+                    *d *= sc;
+                }
+            }
+        }
+    }
+
     /// `∂C/∂P` in closed form, into `out`: `∂S/∂P_i = a_i1 a_i2 P_i^(a_i2 − 1)`.
     pub fn jacobian_p_analytic(&self, theta: &[f64], p: &[f64], out: &mut [f64]) {
         let n = self.n_gait;
@@ -207,5 +291,56 @@ fn power(x: f64, e: f64) -> f64 {
         (e * x.ln()).exp()
     } else {
         f64::NAN
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    /// The batch evaluation is the per-row one bit for bit (the fit's results do not depend on
+    /// the layout), and its Jacobian agrees with the complex step.
+    #[test]
+    fn batch_value_and_jacobian_equal_the_per_row_ones() {
+        let rows: [[f64; 2]; 4] = [[20.0, 30.0], [35.5, 120.0], [50.0, 240.0], [27.0, 61.0]];
+        let m = rows.len();
+        let mut ln_p = vec![0.0; 2 * m];
+        for (j, r) in rows.iter().enumerate() {
+            for i in 0..2 {
+                ln_p[i * m + j] = r[i].ln();
+            }
+        }
+        for form in [ModelForm::Direct, ModelForm::Inverse] {
+            let model = PowerLawModel::new(form, 2);
+            let theta = [0.02, 1.3, 0.001, -1.1, 0.5];
+            let (mut pw, mut inner) = (vec![0.0; 2 * m], vec![0.0; m]);
+            let (mut value, mut scratch) = (vec![0.0; m], vec![0.0; m]);
+            model.value_batch_from_ln(&theta, &ln_p, &mut pw, &mut inner, &mut value);
+            let ld = m + 3;
+            let mut jac = vec![f64::NAN; ld * 5];
+            model.jacobian_theta_batch(&theta, &ln_p, &pw, &inner, &mut scratch, &mut jac, ld);
+            for (j, r) in rows.iter().enumerate() {
+                let lr = [r[0].ln(), r[1].ln()];
+                assert_eq!(
+                    value[j].to_bits(),
+                    model.value_from_ln(&theta, &lr).to_bits()
+                );
+                let (mut an, mut cs) = ([0.0; 5], [0.0; 5]);
+                model.jacobian_theta_from_ln(&theta, &lr, &mut an);
+                model.jacobian_theta(&theta, r, &mut cs);
+                for k in 0..5 {
+                    let d = jac[k * ld + j];
+                    assert_eq!(d.to_bits(), an[k].to_bits(), "{form:?} row {j} dθ{k}");
+                    assert!(
+                        (d - cs[k]).abs() <= 1e-12 * cs[k].abs(),
+                        "{form:?} row {j} dθ{k}"
+                    );
+                }
+                for k in 0..5 {
+                    assert!(jac[k * ld + m..(k + 1) * ld].iter().all(|v| v.is_nan()));
+                }
+            }
+        }
     }
 }
