@@ -139,17 +139,18 @@ pub enum GaitCorrection {
 
 /// What the excitation dither does near a bound (DESIGN.md §3.4, fix 3; see the module docs
 /// for what each costs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DitherAtBound {
     /// DESIGN.md's rule: where `P + d` would leave the bounds, walk `P − d`. On a bound both
     /// signs then walk the same `P + d`, so that parameter stops varying and, once the window
     /// holds only such cycles, the models learn nothing more about it.
+    #[default]
     Reflect,
     /// Where `P − d` or `P + d` would leave the bounds, walk the pair centred `d` inside the
-    /// bound (`lo` and `lo + 2d`, or `hi − 2d` and `hi`): the same mean offset as the
-    /// reflection, but the parameter keeps varying by `2d`, so the slope at the bound stays
-    /// measured.
+    /// bound (`lo` and `lo + 2d`, or `hi − 2d` and `hi`): with `P` on the bound, the same mean
+    /// offset as the reflection, but the parameter keeps varying by `2d`, so the slope at the
+    /// bound stays measured.
     Centre,
 }
 
@@ -198,7 +199,9 @@ pub struct DualEkfConfig {
     pub dither_decay: f64,
     /// Dither: floor, fraction of range.
     pub dither_floor: f64,
-    /// What the dither does where `P ± d` would leave the bounds.
+    /// What the dither does where `P ± d` would leave the bounds (absent in a serialised
+    /// configuration from before it existed: the reflection).
+    #[serde(default)]
     pub dither_at_bound: DitherAtBound,
     /// Convergence: nominal change below this fraction of range…
     pub convergence_fraction: f64,
@@ -1298,7 +1301,8 @@ impl DualEkf {
         }
     }
 
-    /// Nominal plus the excitation dither of cycle `k`, reflected at the bounds.
+    /// Nominal plus the excitation dither of cycle `k`, reflected or centred at the bounds
+    /// ([`DualEkfConfig::dither_at_bound`]).
     fn dithered(&self, k: u64) -> Vec<f64> {
         let n = self.config.n_gait();
         let amp = (self.config.dither_initial * self.config.dither_decay.powf(k as f64))
@@ -1329,6 +1333,52 @@ impl DualEkf {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+    /// With the nominal gait in the (lo, hi) corner, the reflected dither walks one gait
+    /// every cycle; the centred one walks `lo`/`lo + 2d` and `hi − 2d`/`hi`, each sign
+    /// half the time, and never leaves the bounds (floor 3 % and the largest, 50 %).
+    #[test]
+    fn issue2_centred_dither_keeps_a_corner_excited() {
+        for floor in [0.03, 0.5] {
+            let mut cfg =
+                DualEkfConfig::new(vec![20.0, 20.0], vec![50.0, 240.0], Objective::Cot).unwrap();
+            cfg.dither_initial = floor;
+            cfg.dither_floor = floor;
+            let reflected = DualEkf::new(cfg.clone(), &[20.0, 240.0]).unwrap();
+            cfg.dither_at_bound = DitherAtBound::Centre;
+            let centred = DualEkf::new(cfg, &[20.0, 240.0]).unwrap();
+            let (d0, d1) = (floor * 30.0, floor * 220.0);
+            let mut seen = Vec::new();
+            for k in 0..8 {
+                let r = reflected.dithered(k);
+                assert!((r[0] - (20.0 + d0)).abs() < 1e-9 && (r[1] - (240.0 - d1)).abs() < 1e-9);
+                let c = centred.dithered(k);
+                let l_h = [20.0, 20.0 + 2.0 * d0];
+                let s_l = [240.0 - 2.0 * d1, 240.0];
+                assert!(
+                    l_h.iter().any(|v| (c[0] - v).abs() < 1e-9)
+                        && s_l.iter().any(|v| (c[1] - v).abs() < 1e-9),
+                    "floor {floor}, cycle {k}: {c:?}"
+                );
+                assert!((20.0..=50.0).contains(&c[0]) && (20.0..=240.0).contains(&c[1]));
+                seen.push([(c[0] > 20.0 + d0) as u8, (c[1] > 240.0 - d1) as u8]);
+            }
+            // All four corners of the dither square, each twice in eight cycles.
+            for corner in [[0, 0], [0, 1], [1, 0], [1, 1]] {
+                assert_eq!(seen.iter().filter(|s| **s == corner).count(), 2, "{seen:?}");
+            }
+        }
+    }
+
+    /// A configuration serialised before `dither_at_bound` existed still loads, reflected.
+    #[test]
+    fn issue2_config_without_dither_at_bound_deserialises_as_reflect() {
+        let cfg = DualEkfConfig::new(vec![20.0], vec![50.0], Objective::Cot).unwrap();
+        let mut json = serde_json::to_value(&cfg).unwrap();
+        json.as_object_mut().unwrap().remove("dither_at_bound");
+        let back: DualEkfConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(back, cfg);
+    }
 
     /// The trend written as two power laws plus a constant is `γ u² + λ u` exactly, and each
     /// power-law term stays ≥ 1 on the bounds (the gait solver needs positive terms).

@@ -205,6 +205,19 @@ impl PowerLawModel {
     ) {
         let n = self.n_gait;
         let m = inner.len();
+        debug_assert!(
+            theta.len() == self.n_params()
+                && ln_p.len() == n * m
+                && pw.len() == n * m
+                && value.len() == m,
+            "value_batch_from_ln: θ {} (want {}), ln P {}, powers {} (want {} × {m} rows), values {}",
+            theta.len(),
+            self.n_params(),
+            ln_p.len(),
+            pw.len(),
+            n,
+            value.len()
+        );
         inner.fill(theta[2 * n]);
         for i in 0..n {
             let (coef, expo) = (theta[2 * i], theta[2 * i + 1]);
@@ -247,6 +260,20 @@ impl PowerLawModel {
     ) {
         let n = self.n_gait;
         let m = inner.len();
+        debug_assert!(
+            theta.len() == self.n_params()
+                && ln_p.len() == n * m
+                && pw.len() == n * m
+                && scratch.len() >= m
+                && ld >= m
+                && out.len() >= (self.n_params() - 1) * ld + m,
+            "jacobian_theta_batch: θ {}, ln P {}, powers {} (want {} × {m} rows), ld {ld}, out {}",
+            theta.len(),
+            ln_p.len(),
+            pw.len(),
+            n,
+            out.len()
+        );
         for i in 0..n {
             let coef = theta[2 * i];
             let lp = &ln_p[i * m..(i + 1) * m];

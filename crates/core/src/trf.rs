@@ -1158,6 +1158,11 @@ fn cl_scaling_vector(
 fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
     let m = f.len();
     let js = jac.as_slice();
+    if m == 0 {
+        // No residuals: the gradient of ½‖f‖² is zero (and `chunks(0)` would panic).
+        g.fill(0.0);
+        return true;
+    }
     for (cols, gs) in js
         .chunks(MAX_REFLECT_CHUNK * m)
         .zip(g.chunks_mut(MAX_REFLECT_CHUNK))

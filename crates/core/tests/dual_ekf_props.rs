@@ -5,7 +5,7 @@
 use proptest::prelude::*;
 use terrastride_core::characteristics::PerCharacteristic;
 use terrastride_core::dual_ekf::{
-    CycleObservation, DualEkf, DualEkfConfig, FilterEvent, Measurement, Objective,
+    CycleObservation, DitherAtBound, DualEkf, DualEkfConfig, FilterEvent, Measurement, Objective,
 };
 
 /// One cycle of input: characteristics, cost of transport, sigma, walked gait (as fractions
@@ -41,6 +41,11 @@ fn wild_gait() -> impl Strategy<Value = f64> {
     ]
 }
 
+/// The default floor, the centred option's, and the largest allowed (`lo + 2d = hi`).
+fn dither_floor() -> impl Strategy<Value = f64> {
+    prop_oneof![Just(0.03), Just(0.06), Just(0.5)]
+}
+
 prop_compose! {
     fn cycle()(s in wild_value(), k in wild_value(), r in wild_value(), c in wild_value(),
                sig in prop_oneof![Just(None), Just(Some(f64::NAN)), Just(Some(0.0)), (1e-6f64..1.0).prop_map(Some)],
@@ -50,10 +55,14 @@ prop_compose! {
     }
 }
 
-fn check(objective: Objective, cycles: &[WildCycle]) {
+fn check(objective: Objective, centred: bool, dither_floor: f64, cycles: &[WildCycle]) {
     let lo = [20.0, 20.0];
     let hi = [50.0, 240.0];
-    let cfg = DualEkfConfig::new(lo.to_vec(), hi.to_vec(), objective).unwrap();
+    let mut cfg = DualEkfConfig::new(lo.to_vec(), hi.to_vec(), objective).unwrap();
+    if centred {
+        cfg.dither_at_bound = DitherAtBound::Centre;
+    }
+    cfg.dither_floor = dither_floor;
     let mut f = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
     for (ch, cot, sigma, g, follow) in cycles {
         // Mostly walk what the filter asked for; sometimes report something else entirely.
@@ -120,13 +129,15 @@ fn check(objective: Objective, cycles: &[WildCycle]) {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
     #[test]
-    fn issue2_dual_ekf_survives_any_input_torque(cycles in proptest::collection::vec(cycle(), 1..14)) {
-        check(Objective::Torque { weights: PerCharacteristic { slippage: 2.0, sinkage: 3.0, resistance: 1.0 } }, &cycles);
+    fn issue2_dual_ekf_survives_any_input_torque(cycles in proptest::collection::vec(cycle(), 1..14),
+                                                 centred in any::<bool>(), floor in dither_floor()) {
+        check(Objective::Torque { weights: PerCharacteristic { slippage: 2.0, sinkage: 3.0, resistance: 1.0 } }, centred, floor, &cycles);
     }
 
     #[test]
-    fn issue2_dual_ekf_survives_any_input_cot(cycles in proptest::collection::vec(cycle(), 1..14)) {
-        check(Objective::Cot, &cycles);
+    fn issue2_dual_ekf_survives_any_input_cot(cycles in proptest::collection::vec(cycle(), 1..14),
+                                              centred in any::<bool>(), floor in dither_floor()) {
+        check(Objective::Cot, centred, floor, &cycles);
     }
 }
 

@@ -292,7 +292,10 @@ fn issue2_criteria_cot_3pct() {
 
 // The centred dither at the bounds with a 6 % floor (see the `dual_ekf` module docs, fix 3)
 // meets three of the four criteria; it is an option, not the default, because on the
-// simulated robot it made the convergence test fragile.
+// simulated robot it made the convergence test fragile. The margins are thin (session 5:
+// torque 1 % worst 9.9 % against 10 %; cot 3 % median 9.0 % against 10 %, gap 4.4 % against
+// 5 %): these campaigns are deterministic (fixed seeds, `SmallRng`), so a change that moves
+// them is a change of the filter's arithmetic, to be re-measured, not noise.
 
 #[test]
 fn issue2_centred_dither_meets_the_torque_criteria() {

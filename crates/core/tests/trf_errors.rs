@@ -291,3 +291,35 @@ fn budget_exhaustion_is_reported() {
     assert_eq!(res.status, TrfStatus::MaxEvaluations);
     assert_eq!(res.nfev, 3);
 }
+
+/// A problem with no residuals at all.
+struct Empty;
+
+impl Residuals for Empty {
+    fn len(&self) -> usize {
+        0
+    }
+    fn residuals(&mut self, _x: &[f64], _r: &mut [f64]) {}
+    fn jacobian(&mut self, _x: &[f64], _jac: &mut DMatrix<f64>) {}
+}
+
+/// Session-5 review: the column-chunked gradient split the Jacobian into chunks of
+/// `8 · m` entries, and `chunks(0)` panics. No residuals is a zero cost at the start.
+#[test]
+fn issue2_no_residuals_is_a_zero_cost_not_a_panic() {
+    let r = least_squares_trf(
+        &mut Empty,
+        &[0.5, -0.25],
+        &[-1.0, -1.0],
+        &[1.0, 1.0],
+        &TrfOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(r.cost, 0.0);
+    assert!(r.x.iter().all(|v| v.is_finite()));
+    assert!(
+        (r.x[0] - 0.5).abs() < 1e-9 && (r.x[1] + 0.25).abs() < 1e-9,
+        "{:?}",
+        r.x
+    );
+}

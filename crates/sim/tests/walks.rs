@@ -264,9 +264,9 @@ fn issue3_lossy_telemetry_characteristics_match_lossless() {
 /// 0.15 N (from 5 and 0.8), the characteristic does exceed concrete's (20.8 against 18.5), but
 /// then grass no longer needs the foot lifted: in `cot` adaptation trials (seeds 1–5, centred
 /// dither) the adapted L_H fell from 46–50 mm (the paper: 48 mm) to 20–33 mm; the stems were
-/// kept. The paper itself is of two minds: it defines
-/// slippage as the inverse of the support torque, yet reports the grass slip characteristic
-/// 12.74 % *below* concrete's as "lower torques ... less traction" (§5.2) — our sign.
+/// kept. The paper itself is of two minds: it defines slippage as the inverse of the support
+/// torque, yet reports the grass slip characteristic 12.74 % *below* concrete's as "lower
+/// torques ... less traction" (§5.2) — our sign.
 #[test]
 #[ignore = "does not emerge from the simulated physics; kept as the open finding"]
 fn issue3_grass_slippage_characteristic_exceeds_concrete() {
