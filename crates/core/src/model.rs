@@ -186,6 +186,20 @@ impl PowerLawModel {
         }
     }
 
+    /// The layout the batch methods share: θ of this model, and ln P and the powers column by
+    /// column, `n_gait × m` each (checked in debug builds only; these run per fit iteration).
+    fn debug_check_batch(&self, name: &str, theta: &[f64], ln_p: &[f64], pw: &[f64], m: usize) {
+        let n = self.n_gait;
+        debug_assert!(
+            theta.len() == self.n_params() && ln_p.len() == n * m && pw.len() == n * m,
+            "{name}: θ {} (want {}), ln P {} and powers {} (want {n} × {m} rows)",
+            theta.len(),
+            self.n_params(),
+            ln_p.len(),
+            pw.len()
+        );
+    }
+
     /// `C` at θ for a whole batch of rows, column by column (the least-squares inner loop).
     ///
     /// `ln_p` holds `ln P_i` of row `j` at `[i·m + j]` (column-major, `m = inner.len()` rows).
@@ -205,19 +219,8 @@ impl PowerLawModel {
     ) {
         let n = self.n_gait;
         let m = inner.len();
-        debug_assert!(
-            theta.len() == self.n_params()
-                && ln_p.len() == n * m
-                && pw.len() == n * m
-                && value.len() == m,
-            "value_batch_from_ln: θ {} (want {}), ln P {}, powers {} (want {} × {m} rows), values {}",
-            theta.len(),
-            self.n_params(),
-            ln_p.len(),
-            pw.len(),
-            n,
-            value.len()
-        );
+        self.debug_check_batch("value_batch_from_ln", theta, ln_p, pw, m);
+        debug_assert_eq!(value.len(), m, "value_batch_from_ln: one value per row");
         inner.fill(theta[2 * n]);
         for i in 0..n {
             let (coef, expo) = (theta[2 * i], theta[2 * i + 1]);
@@ -260,18 +263,11 @@ impl PowerLawModel {
     ) {
         let n = self.n_gait;
         let m = inner.len();
+        self.debug_check_batch("jacobian_theta_batch", theta, ln_p, pw, m);
         debug_assert!(
-            theta.len() == self.n_params()
-                && ln_p.len() == n * m
-                && pw.len() == n * m
-                && scratch.len() >= m
-                && ld >= m
-                && out.len() >= (self.n_params() - 1) * ld + m,
-            "jacobian_theta_batch: θ {}, ln P {}, powers {} (want {} × {m} rows), ld {ld}, out {}",
-            theta.len(),
-            ln_p.len(),
-            pw.len(),
-            n,
+            scratch.len() >= m && ld >= m && out.len() >= (self.n_params() - 1) * ld + m,
+            "jacobian_theta_batch: scratch {} and ld {ld} need ≥ {m} rows, out {}",
+            scratch.len(),
             out.len()
         );
         for i in 0..n {
