@@ -32,9 +32,9 @@
 //! - a dither on the walked gait that never dies out: `d = max(0.1 · 0.93^k, 0.03) · range`,
 //!   with signs cycling `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general), reflected where
 //!   `P + d` would leave the bounds (fix 3, [`DitherAtBound::Reflect`], the default). On a
-//!   bound the reflected dither walks `P + d` every cycle, so the slope there goes
-//!   unmeasured, and in a corner every cycle walks the same gait: the window fills with one
-//!   point and the models never learn the slope that would lead out (on the issue-2
+//!   bound the reflected dither walks the same point `d` inside it every cycle, so the slope
+//!   there goes unmeasured, and in a corner every cycle walks the same gait: the window fills
+//!   with one point and the models never learn the slope that would lead out (on the issue-2
 //!   synthetic plant at 1 % noise, 5 of the 60 runs whose optimum is on the L_H bound froze
 //!   in the (20, 20) mm corner, 12.5–13 % of the range from the optimum).
 //!   [`DitherAtBound::Centre`] walks the pair `d` inside the bound instead, and with a floor
@@ -44,10 +44,10 @@
 //!   floor, 10.6 % with 5 %, 9.9 % with 6 %, 8.1 % with 7 %). It is not the default because
 //!   on the simulated robot, whose models misfit, it made the convergence test (fix 5)
 //!   fragile: walking S_L 21 mm off its bound every other cycle on the steep side of c_T
-//!   injects variance that the flat L_H direction turns into wander, and of the 20 `cot`
-//!   trials of `reproduce` one (grass, seed 5) missed convergence within 45 cycles (with a
-//!   7 % floor, one concrete trial took 43 s, over the paper's 42.9 s) — though its gait was
-//!   within 0.1 % of the best fixed one,
+//!   injects variance that the flat L_H direction turns into wander: of the 20 `cot` trials
+//!   of `reproduce`, one (grass, seed 5) missed convergence within 45 cycles, though its gait
+//!   was within 0.1 % of the best fixed one (with a 7 % floor, one concrete trial took 43 s,
+//!   over the paper's 42.9 s),
 //! - `P*` by a coarse grid and a bounded local refinement (fix 4),
 //! - convergence judged on the nominal `P`, dither excluded: `|ΔP_i| < 0.5 % · range_i` for 3
 //!   cycles (fix 5).
@@ -143,8 +143,8 @@ pub enum GaitCorrection {
 #[serde(rename_all = "snake_case")]
 pub enum DitherAtBound {
     /// DESIGN.md's rule: where `P + d` would leave the bounds, walk `P − d`. On a bound both
-    /// signs then walk the same `P + d`, so that parameter stops varying and, once the window
-    /// holds only such cycles, the models learn nothing more about it.
+    /// signs then walk the same point, `d` inside it, so that parameter stops varying and,
+    /// once the window holds only such cycles, the models learn nothing more about it.
     #[default]
     Reflect,
     /// Where `P − d` or `P + d` would leave the bounds, walk the pair centred `d` inside the
