@@ -29,25 +29,32 @@
 //! wrong basin within a few cycles):
 //! - the multi-start by variable projection (fix 1),
 //! - process noise `Q_θ = (0.1 · prior sd)²` so the model can move (fix 2),
-//! - a dither on the walked gait that never dies out: `d = max(0.1 · 0.93^k, 0.03) · range`,
-//!   with signs cycling `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general), reflected where
-//!   `P + d` would leave the bounds (fix 3, [`DitherAtBound::Reflect`], the default). On a
-//!   bound the reflected dither walks the same point `d` inside it every cycle, so the slope
-//!   there goes unmeasured, and in a corner every cycle walks the same gait: the window fills
-//!   with one point and the models never learn the slope that would lead out (on the issue-2
-//!   synthetic plant at 1 % noise, 5 of the 60 runs whose optimum is on the L_H bound froze
-//!   in the (20, 20) mm corner, 12.5–13 % of the range from the optimum).
-//!   [`DitherAtBound::Centre`] walks the pair `d` inside the bound instead, and with a floor
-//!   of 6 % of the range (`dither_floor = 0.06`) it meets three of the issue's four
-//!   synthetic criteria where the default meets none (`tests/dual_ekf_synthetic.rs`; worst
-//!   P error at 1 % noise, torque objective: 12.95 % reflected; centred 11.1 % with a 3 %
-//!   floor, 10.6 % with 5 %, 9.9 % with 6 %, 8.1 % with 7 %). It is not the default because
-//!   on the simulated robot, whose models misfit, it made the convergence test (fix 5)
-//!   fragile: walking S_L 21 mm off its bound every other cycle on the steep side of c_T
-//!   injects variance that the flat L_H direction turns into wander: of the 20 `cot` trials
-//!   of `reproduce`, one (grass, seed 5) missed convergence within 45 cycles, though its gait
-//!   was within 0.1 % of the best fixed one (with a 7 % floor, one concrete trial took 43 s,
-//!   over the paper's 42.9 s),
+//! - a dither on the walked gait that never dies out (fix 3), with signs cycling
+//!   `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general). DESIGN.md writes it
+//!   `d = max(0.1 · 0.93^k, 0.03) · range`, reflected where `P + d` would leave the bounds;
+//!   on the issue-2 synthetic plant that misses every one of the issue's four campaigns in
+//!   its worst case, for two reasons found in session 5–6:
+//!   - *On a bound the reflected dither walks the same point `d` inside it every cycle*, so
+//!     the slope there goes unmeasured, and in a corner every cycle walks the same gait: the
+//!     window fills with one point and the models never learn the slope that would lead out
+//!     (at 1 % noise, 5 of the 60 runs whose optimum is on the L_H bound froze in the
+//!     (20, 20) mm corner, 12.5–13 % of the range from the optimum).
+//!     [`DitherAtBound::Centre`] walks the pair `d` inside the bound instead.
+//!   - *The objective is flat* (10 % of the range off the optimum costs 0.2 % of c_T), so
+//!     the final optimum is only as good as the spread of the gaits in the window: a dither
+//!     that reaches 3 % of the range by cycle 17 leaves the models extrapolating from a
+//!     cluster.
+//!
+//!   The default therefore starts wider and decays slower, `max(0.2 · 0.97^k, 0.05)`,
+//!   centred at the bounds, with a 40-cycle trend window (with 25, the cot worst case at 1 %
+//!   noise was 16.6 %: the trend's AIC gate, passed by noise now and then, threw `P*` about
+//!   in the flat S_L direction late in a run). All four campaigns then meet the issue's criteria (`tests/dual_ekf_synthetic.rs`:
+//!   worst P error at cycle 60, 1 % noise: torque 5.8 %, cot 9.2 %). Short trials judged
+//!   on how soon the gait settles use DESIGN.md's schedule,
+//!   [`DualEkfConfig::with_fast_settling`]: on the simulated robot, whose models misfit,
+//!   the wider dither injects variance that the flat L_H direction turns into wander, and
+//!   of the 20 `cot` trials of `reproduce` one missed convergence within 45 cycles and one
+//!   took 43 s, over the paper's slowest 42.9 s,
 //! - `P*` by a coarse grid and a bounded local refinement (fix 4),
 //! - convergence judged on the nominal `P`, dither excluded: `|ΔP_i| < 0.5 % · range_i` for 3
 //!   cycles (fix 5).
@@ -138,7 +145,9 @@ pub enum GaitCorrection {
 }
 
 /// What the excitation dither does near a bound (DESIGN.md §3.4, fix 3; see the module docs
-/// for what each costs).
+/// for what each costs). [`DualEkfConfig::new`] takes [`DitherAtBound::Centre`]; the
+/// `Default` (and serde default) is [`DitherAtBound::Reflect`], what a configuration saved
+/// before the field existed walked.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DitherAtBound {
@@ -154,7 +163,8 @@ pub enum DitherAtBound {
     Centre,
 }
 
-/// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills DESIGN.md §3.4's defaults.
+/// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills the defaults (DESIGN.md §3.4,
+/// with the wider, centred dither of the module docs, fix 3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DualEkfConfig {
     /// Lower bounds of the gait parameters, mm.
@@ -226,7 +236,10 @@ pub enum ConfigError {
 }
 
 impl DualEkfConfig {
-    /// DESIGN.md §3.4's defaults for the given bounds and objective, validated.
+    /// The defaults for the given bounds and objective, validated: DESIGN.md §3.4's, but for
+    /// the dither (`max(0.2 · 0.97^k, 0.05)` of the range, centred at the bounds), the
+    /// trend window (40) and the window (60); see the module docs and
+    /// [`DualEkfConfig::with_fast_settling`] for DESIGN.md's own dither.
     pub fn new(
         lower_mm: Vec<f64>,
         upper_mm: Vec<f64>,
@@ -249,16 +262,33 @@ impl DualEkfConfig {
             gait_initial_fraction: 0.3,
             gait_process_fraction: 0.02,
             gait_measurement_fraction: 0.05,
-            dither_initial: 0.1,
-            dither_decay: 0.93,
-            dither_floor: 0.03,
-            dither_at_bound: DitherAtBound::Reflect,
+            dither_initial: 0.2,
+            dither_decay: 0.97,
+            dither_floor: 0.05,
+            dither_at_bound: DitherAtBound::Centre,
             convergence_fraction: 0.005,
             convergence_cycles: 3,
-            trend_window: 25,
+            trend_window: 40,
         };
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The excitation schedule for short trials judged on how soon the gait settles (the
+    /// paper's adaptation trials, `terrastride-lab`): DESIGN.md §3.4's fix 3 as written,
+    /// `d = max(0.1 · 0.93^k, 0.03) · range` reflected at the bounds, and a 25-cycle trend
+    /// window. It explores less than [`DualEkfConfig::new`]'s schedule, so the nominal gait
+    /// settles sooner (on the simulated robot every trial converged within the paper's
+    /// 42.9 s), but on a flat objective it settles less accurately (the issue-2 synthetic
+    /// campaigns: worst P error 13 % of the range at 1 % noise, where the default's is 9 %;
+    /// see the module docs, fix 3).
+    pub fn with_fast_settling(mut self) -> Self {
+        self.dither_initial = 0.1;
+        self.dither_decay = 0.93;
+        self.dither_floor = 0.03;
+        self.dither_at_bound = DitherAtBound::Reflect;
+        self.trend_window = 25;
+        self
     }
 
     /// Number of gait parameters.
@@ -1344,6 +1374,7 @@ mod tests {
                 DualEkfConfig::new(vec![20.0, 20.0], vec![50.0, 240.0], Objective::Cot).unwrap();
             cfg.dither_initial = floor;
             cfg.dither_floor = floor;
+            cfg.dither_at_bound = DitherAtBound::Reflect;
             let reflected = DualEkf::new(cfg.clone(), &[20.0, 240.0]).unwrap();
             cfg.dither_at_bound = DitherAtBound::Centre;
             let centred = DualEkf::new(cfg, &[20.0, 240.0]).unwrap();
@@ -1373,7 +1404,9 @@ mod tests {
     /// A configuration serialised before `dither_at_bound` existed still loads, reflected.
     #[test]
     fn issue2_config_without_dither_at_bound_deserialises_as_reflect() {
-        let cfg = DualEkfConfig::new(vec![20.0], vec![50.0], Objective::Cot).unwrap();
+        let cfg = DualEkfConfig::new(vec![20.0], vec![50.0], Objective::Cot)
+            .unwrap()
+            .with_fast_settling();
         let mut json = serde_json::to_value(&cfg).unwrap();
         json.as_object_mut().unwrap().remove("dither_at_bound");
         let back: DualEkfConfig = serde_json::from_value(json).unwrap();

@@ -5,9 +5,10 @@
 //! rising with L_H, but its cost of transport has its own shape, like the simulated carpet's: convex in L_H with
 //! the minimum inside the bounds (L_H = 32 mm), falling as 1/S_L (minimum on the S_L bound).
 //! The filter sees only noisy measurements at the gaits it walked. Measured over these 12
-//! seeds after 45 cycles: without the trend the median gap to the optimum is 3.2 % and 4
-//! seeds end on the L_H bound (9.9 %); with it the median is 0.24 % and one seed stays on the
-//! bound, where the reflected dither measures no slope (see `dual_ekf` module docs, fix 3).
+//! seeds after 45 cycles with the filter's defaults (session 6): without the trend the median
+//! gap to the optimum is 0.92 % and 2 seeds end on the L_H bound (9.8–9.9 %); with it the
+//! median is below 0.01 % and no seed stays on the bound. (With the reflected dither of
+//! session 3–5 it was 3.2 % and 4 seeds without the trend, 0.24 % and one seed with it.)
 
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
@@ -103,9 +104,9 @@ fn issue4_cot_trend_finds_an_interior_leg_height_optimum() {
         100.0 * median,
         100.0 * median0
     );
-    // The plain stack ends on the L_H bound in a third of the seeds; the trend frees most.
+    // The plain stack ends on the L_H bound in a sixth of the seeds; the trend frees them.
     assert!(
-        trapped0 >= 3 && trapped < trapped0,
+        trapped0 >= 2 && trapped < trapped0,
         "seeds left on the L_H bound: {trapped} with the trend, {trapped0} without"
     );
 }

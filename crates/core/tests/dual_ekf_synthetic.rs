@@ -11,7 +11,7 @@ use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 use terrastride_core::characteristics::PerCharacteristic;
 use terrastride_core::dual_ekf::{
-    CycleObservation, DitherAtBound, DualEkf, DualEkfConfig, Measurement, Objective,
+    CycleObservation, DualEkf, DualEkfConfig, Measurement, Objective,
 };
 use terrastride_core::model::{ModelForm, PowerLawModel};
 
@@ -76,15 +76,16 @@ struct Outcome {
     gap_40: f64,
 }
 
-/// The filter's configuration: its defaults, or the centred dither with a 6 % floor.
+/// The filter's configuration: its defaults, or the short-trial excitation
+/// ([`DualEkfConfig::with_fast_settling`]).
 #[derive(Clone, Copy)]
-enum Dither {
+enum Schedule {
     Default,
-    Centred,
+    FastSettling,
 }
 
 fn run(
-    dither: Dither,
+    schedule: Schedule,
     objective_cot: bool,
     w: &PerCharacteristic<f64>,
     start: [f64; 2],
@@ -99,9 +100,8 @@ fn run(
     };
     let mut cfg = DualEkfConfig::new(LOWER.to_vec(), UPPER.to_vec(), objective).unwrap();
     cfg.default_relative_sigma = noise;
-    if let Dither::Centred = dither {
-        cfg.dither_at_bound = DitherAtBound::Centre;
-        cfg.dither_floor = 0.06;
+    if let Schedule::FastSettling = schedule {
+        cfg = cfg.with_fast_settling();
     }
     let mut filter = DualEkf::new(cfg, &start).unwrap();
     let mut rng = SmallRng::seed_from_u64(seed);
@@ -153,7 +153,7 @@ struct Campaign {
     worst_gap: f64,
 }
 
-fn campaign(dither: Dither, objective_cot: bool, noise: f64) -> Campaign {
+fn campaign(schedule: Schedule, objective_cot: bool, noise: f64) -> Campaign {
     let mut errors = Vec::new();
     let mut gaps = Vec::new();
     for (wi, w) in WEIGHTINGS.iter().enumerate() {
@@ -162,7 +162,7 @@ fn campaign(dither: Dither, objective_cot: bool, noise: f64) -> Campaign {
         for (si, start) in STARTS.iter().enumerate() {
             for seed in 0..20u64 {
                 let o = run(
-                    dither,
+                    schedule,
                     objective_cot,
                     w,
                     *start,
@@ -235,83 +235,46 @@ fn assert_criteria_3pct(c: &Campaign) {
     );
 }
 
-// What holds today (regression guards). The issue's full criteria are the ignored tests
-// below: the worst case still fails where the nominal gait settles on a bound that is not the
-// optimum, where the reflected dither stops exciting it (see the `dual_ekf` module docs, fix 3).
+// The issue's criteria, with the filter's defaults: a dither of 20 % of the range decaying by
+// 0.97 per cycle to a 5 % floor, centred at the bounds, and a 40-cycle trend window (see the
+// `dual_ekf` module docs, fix 3). Session 6 measured (median / worst P error at cycle 60,
+// worst objective gap at cycle 40): torque 1 %: 1.2 / 5.8 / 0.09 %; torque 3 %: 3.5 / 17 /
+// 1.7 %; cot 1 %: 2.2 / 9.2 / 0.86 %; cot 3 %: 7.6 / 27 / 1.5 %. The thin margin is the cot
+// worst case at 1 % noise (9.2 % against 10 %). The campaigns are deterministic (fixed
+// seeds, `SmallRng`): a change that moves them is a change of the filter's arithmetic, to be
+// re-measured, not noise.
 
 #[test]
-fn issue2_dual_ekf_torque_1pct_median_and_gap() {
-    let c = campaign(Dither::Default, false, 0.01);
+fn issue2_criteria_torque_1pct() {
+    assert_criteria_1pct(&campaign(Schedule::Default, false, 0.01));
+}
+
+#[test]
+fn issue2_criteria_torque_3pct() {
+    assert_criteria_3pct(&campaign(Schedule::Default, false, 0.03));
+}
+
+#[test]
+fn issue2_criteria_cot_1pct() {
+    assert_criteria_1pct(&campaign(Schedule::Default, true, 0.01));
+}
+
+#[test]
+fn issue2_criteria_cot_3pct() {
+    assert_criteria_3pct(&campaign(Schedule::Default, true, 0.03));
+}
+
+// The short-trial schedule explores less: it settles sooner on the simulated robot but its
+// worst case misses the criteria (torque 1 %: worst 12.95 %, frozen in the (20, 20) mm
+// corner by the reflected dither). What it does meet is guarded here.
+
+#[test]
+fn issue2_fast_settling_torque_1pct_median_and_gap() {
+    let c = campaign(Schedule::FastSettling, false, 0.01);
     assert!(c.median <= 0.05, "median P error {}", c.median);
     assert!(
         c.worst_gap <= 0.025,
         "worst objective gap at cycle 40: {}",
         c.worst_gap
     );
-}
-
-#[test]
-fn issue2_dual_ekf_torque_3pct_median() {
-    let c = campaign(Dither::Default, false, 0.03);
-    assert!(c.median <= 0.10, "median P error {}", c.median);
-}
-
-#[test]
-fn issue2_dual_ekf_cot_1pct_median() {
-    let c = campaign(Dither::Default, true, 0.01);
-    assert!(c.median <= 0.05, "median P error {}", c.median);
-}
-
-#[test]
-#[ignore = "issue 2 open: worst-case P error 12.95 % > 10 % (frozen in the (20, 20) mm corner)"]
-fn issue2_criteria_torque_1pct() {
-    let c = campaign(Dither::Default, false, 0.01);
-    assert_criteria_1pct(&c);
-}
-
-#[test]
-#[ignore = "issue 2 open: worst objective gap 13 % > 5 %"]
-fn issue2_criteria_torque_3pct() {
-    let c = campaign(Dither::Default, false, 0.03);
-    assert_criteria_3pct(&c);
-}
-
-#[test]
-#[ignore = "issue 2 open: cot objective worst case settles on a wrong bound"]
-fn issue2_criteria_cot_1pct() {
-    let c = campaign(Dither::Default, true, 0.01);
-    assert_criteria_1pct(&c);
-}
-
-#[test]
-#[ignore = "issue 2 open: cot objective median 12 % > 10 % at 3 % noise"]
-fn issue2_criteria_cot_3pct() {
-    let c = campaign(Dither::Default, true, 0.03);
-    assert_criteria_3pct(&c);
-}
-
-// The centred dither at the bounds with a 6 % floor (see the `dual_ekf` module docs, fix 3)
-// meets three of the four criteria; it is an option, not the default, because on the
-// simulated robot it made the convergence test fragile. The margins are thin (session 5:
-// torque 1 % worst 9.9 % against 10 %; cot 3 % median 9.0 % against 10 %, gap 4.4 % against
-// 5 %): these campaigns are deterministic (fixed seeds, `SmallRng`), so a change that moves
-// them is a change of the filter's arithmetic, to be re-measured, not noise.
-
-#[test]
-fn issue2_centred_dither_meets_the_torque_criteria() {
-    assert_criteria_1pct(&campaign(Dither::Centred, false, 0.01));
-    assert_criteria_3pct(&campaign(Dither::Centred, false, 0.03));
-}
-
-#[test]
-fn issue2_centred_dither_meets_the_cot_3pct_criteria() {
-    let c = campaign(Dither::Centred, true, 0.03);
-    assert_criteria_3pct(&c);
-}
-
-#[test]
-#[ignore = "issue 2 open: centred dither, cot objective at 1 % noise: worst P error 16.4 % > 10 %"]
-fn issue2_centred_dither_cot_1pct_criteria() {
-    let c = campaign(Dither::Centred, true, 0.01);
-    assert_criteria_1pct(&c);
 }

@@ -78,8 +78,8 @@ pub struct AdaptSpec {
     pub adapted_cycles: u32,
     /// Controller period, s.
     pub control_period_s: f64,
-    /// Overrides of the Dual EKF's DESIGN.md defaults, applied after
-    /// [`DualEkfConfig::new`]: `(field, value)` pairs, see [`apply_ekf_override`].
+    /// Overrides of the trial's Dual EKF configuration ([`ekf_config`]), applied after it:
+    /// `(field, value)` pairs, see [`apply_ekf_override`].
     pub ekf_overrides: Vec<(String, f64)>,
 }
 
@@ -406,13 +406,20 @@ pub fn apply_ekf_override(
     Ok(())
 }
 
-/// The Dual EKF configuration for `bounds` and `objective` (DESIGN.md §3.4 defaults).
+/// The Dual EKF configuration for `bounds` and `objective`: the core's defaults with the
+/// excitation of short trials ([`DualEkfConfig::with_fast_settling`]: DESIGN.md §3.4's
+/// reflected dither decaying to 3 %), since a trial is judged on how soon its gait settles
+/// within at most 45 cycles. With the core's default schedule (20 % decaying by 0.97 per
+/// cycle to a 5 % floor, centred at the bounds) one `reproduce` trial of 20 missed
+/// convergence within 45 cycles (grass, seed 1) and one took 43 s (concrete, seed 3),
+/// over the paper's slowest 42.9 s (session 6).
 pub fn ekf_config(bounds: &GaitBounds, objective: Objective) -> Result<DualEkfConfig, LabError> {
     Ok(DualEkfConfig::new(
         vec![bounds.leg_height_m[0] * 1e3, bounds.stride_m[0] * 1e3],
         vec![bounds.leg_height_m[1] * 1e3, bounds.stride_m[1] * 1e3],
         objective,
-    )?)
+    )?
+    .with_fast_settling())
 }
 
 /// The `torque` objective's weights from the cycles walked so far: per characteristic, the
