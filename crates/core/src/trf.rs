@@ -38,12 +38,17 @@
 //!
 //! **Subproblem.** Each iteration minimises the model
 //! `m(p̂) = ½ p̂ᵀ(ĴᵀĴ + C)p̂ + ĝᵀp̂` over `‖p̂‖ ≤ Δ`, which is a linear least-squares problem in
-//! the augmented matrix `A = [Ĵ; C^½]` ((m+n) × n) with right-hand side `[r; 0]`. We take
-//! `A = U Σ Vᵀ` once per Jacobian (Householder QR, then one-sided Jacobi SVD of the n × n
-//! triangle, in preallocated buffers) and with `ŝf = Σ Uᵀ[r; 0]`:
+//! the augmented matrix `A = [Ĵ; C^½]` ((m+n) × n) with right-hand side `[r; 0]`. Once per
+//! Jacobian `A = Q R` (Householder, in preallocated buffers); where a step needs it, the SVD
+//! `R = U Σ Vᵀ` (one-sided Jacobi on the triangle of `Rᵀ = Q₂ R₂`, which needs about a third
+//! fewer rotations than on `R` itself), and with `ŝf = Σ Uᵀ[r; 0]`:
 //!
 //! * if `A` has full rank (`m ≥ n` and `σ_min > ε · m · σ_max`) and the Gauss–Newton step
-//!   `p̂ = −V Σ⁻¹ Uᵀ[r; 0]` lies in the region, it is taken;
+//!   `p̂ = −V Σ⁻¹ Uᵀ[r; 0]` lies in the region, it is taken. The SVD is skipped when the
+//!   Frobenius condition number `‖R‖_F ‖R⁻¹‖_F`, an upper bound of `σ_max / σ_min`, already
+//!   proves full rank: the step is then `−R⁻¹ (Qᵀ[r; 0])₁..ₙ` by back substitution, the same
+//!   step up to rounding (SciPy forms it from its SVD of `Ĵ`; on the oracle fits about a third
+//!   of the steps are such, and a fit of trf_case0 takes a fifth less time);
 //! * otherwise `p̂(α) = −V (ŝf ⊘ (σ² + α))` and `α ≥ 0` is found by Moré's safeguarded
 //!   Newton iteration on the secular equation `φ(α) = ‖p̂(α)‖ − Δ = 0`, with
 //!   `φ'(α) = −Σ ŝf_k² / (σ_k² + α)³ / ‖p̂(α)‖`, bracket `[α_l, α_u]`, `α_u = ‖ŝf‖/Δ`,
@@ -627,8 +632,55 @@ fn reflect_chunk<'t, const C: usize>(
     Some((vtv, next_norm2))
 }
 
+/// Householder QR of the column-major `n × n` matrix `x` in place: on return `x = R` (the
+/// strict lower triangle zeroed) and `q = Q` with `Q R` the input. `v` is scratch of length
+/// `n`. `false` if the result is not finite.
+fn small_qr_with_q(x: &mut [f64], q: &mut [f64], v: &mut [f64], n: usize) -> bool {
+    q.fill(0.0);
+    for i in 0..n {
+        q[i * n + i] = 1.0;
+    }
+    for k in 0..n.saturating_sub(1) {
+        let col = &x[k * n + k..(k + 1) * n];
+        let nrm = sqrt(dot(col, col));
+        if nrm == 0.0 {
+            continue;
+        }
+        let alpha = if col[0] > 0.0 { -nrm } else { nrm };
+        v[k..n].copy_from_slice(col);
+        v[k] -= alpha;
+        let vtv = dot(&v[k..n], &v[k..n]);
+        if vtv == 0.0 || !vtv.is_finite() {
+            continue;
+        }
+        let tau = 2.0 / vtv;
+        for j in k + 1..n {
+            let c = &mut x[j * n + k..(j + 1) * n];
+            let f = tau * dot(&v[k..n], c);
+            for (ci, &vi) in c.iter_mut().zip(&v[k..n]) {
+                *ci -= f * vi;
+            }
+        }
+        x[k * n + k] = alpha;
+        x[k * n + k + 1..(k + 1) * n].fill(0.0);
+        // Q ← Q H, row by row.
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in k..n {
+                acc += q[j * n + i] * v[j];
+            }
+            let f = tau * acc;
+            for j in k..n {
+                q[j * n + i] -= f * v[j];
+            }
+        }
+    }
+    all_finite(x) && all_finite(q)
+}
+
 /// One-sided (Hestenes) Jacobi SVD of the column-major `n × n` matrix `w`, in place: on
-/// return `w = U Σ` (column `k` is `σ_k u_k`) and `vm = V`. `norms2` is scratch of length `n`.
+/// return `w = U Σ` (column `k` is `σ_k u_k`) and `vm ← vm · W` with `W` the accumulated
+/// rotations (`vm = V` if it came in as the identity). `norms2` is scratch of length `n`.
 /// Returns `false` if it did not converge or met non-finite numbers.
 ///
 /// Column pairs `(i, j)` are rotated until `|w_iᵀ w_j| ≤ n ε ‖w_i‖ ‖w_j‖` for all pairs; the
@@ -659,36 +711,57 @@ fn jacobi_svd_n<const N: usize>(
 ) -> bool {
     let n = if N > 0 { N } else { n };
     const MAX_SWEEPS: usize = 80;
-    vm.fill(0.0);
-    for i in 0..n {
-        vm[i * n + i] = 1.0;
-    }
     if !all_finite(w) {
         return false;
     }
     let tol = EPS * n as f64;
+    let tol2 = tol * tol;
     for _ in 0..MAX_SWEEPS {
         for (k, nk) in norms2.iter_mut().enumerate() {
             let c = &w[k * n..(k + 1) * n];
             *nk = dot(c, c);
         }
         let mut rotated = false;
+        let mut largest_t = 0.0f64;
         for i in 0..n {
             for j in i + 1..n {
                 let (alpha, beta) = (norms2[i], norms2[j]);
                 let gamma = dot(&w[i * n..(i + 1) * n], &w[j * n..(j + 1) * n]);
-                if gamma == 0.0 || abs(gamma) <= tol * sqrt(alpha) * sqrt(beta) {
+                // `|γ| ≤ tol √α √β`, without the square roots where `αβ` is finite
+                // (`γ² ≤ αβ` by Cauchy–Schwarz, so `γ²` is finite then too).
+                let ab = alpha * beta;
+                let orthogonal = if ab.is_finite() {
+                    gamma * gamma <= tol2 * ab
+                } else {
+                    abs(gamma) <= tol * sqrt(alpha) * sqrt(beta)
+                };
+                if gamma == 0.0 || orthogonal {
                     continue;
                 }
-                let zeta = (beta - alpha) / (2.0 * gamma);
-                let az = abs(zeta);
-                let t = if az > 1e150 {
-                    0.5 / az
+                // The rotation zeroing γ: the smaller root `t` of `t² + 2ζt − 1 = 0`,
+                // `ζ = (β − α)/(2γ)`, and `c = 1/√(1 + t²)`. With `d = β − α` and
+                // `r = √(d² + 4γ²)` that is `|t| = 2|γ|/(|d| + r)` and `c = √((|d| + r)/(2r))`:
+                // one square root and division fewer on the chain each rotation waits for.
+                let d = beta - alpha;
+                let r2 = d * d + 4.0 * gamma * gamma;
+                let (t, c) = if r2.is_finite() && r2 > 0.0 {
+                    let r = sqrt(r2);
+                    let ad = abs(d);
+                    let negative = d != 0.0 && ((d < 0.0) != (gamma < 0.0));
+                    let t = 2.0 * abs(gamma) / (ad + r);
+                    (if negative { -t } else { t }, sqrt((ad + r) / (2.0 * r)))
                 } else {
-                    1.0 / (az + sqrt(1.0 + az * az))
+                    // Squares out of range: the ζ form.
+                    let zeta = d / (2.0 * gamma);
+                    let az = abs(zeta);
+                    let t = if az > 1e150 {
+                        0.5 / az
+                    } else {
+                        1.0 / (az + sqrt(1.0 + az * az))
+                    };
+                    let t = if zeta < 0.0 { -t } else { t };
+                    (t, 1.0 / sqrt(1.0 + t * t))
                 };
-                let t = if zeta < 0.0 { -t } else { t };
-                let c = 1.0 / sqrt(1.0 + t * t);
                 let s = c * t;
                 if !(c.is_finite() && s.is_finite()) {
                     return false;
@@ -698,14 +771,23 @@ fn jacobi_svd_n<const N: usize>(
                 norms2[i] = (alpha - t * gamma).max(0.0);
                 norms2[j] = beta + t * gamma;
                 rotated = true;
+                largest_t = largest_t.max(abs(t));
             }
         }
-        if !rotated {
+        // Jacobi converges quadratically: after a sweep whose rotations were all below
+        // `√tol`-ish angles the columns are orthogonal to `tol`, and the sweep that would only
+        // confirm it is skipped.
+        if !rotated || largest_t < FINAL_SWEEP_ANGLE {
             return true;
         }
     }
     false
 }
+
+/// Largest rotation tangent of a one-sided Jacobi sweep after which [`jacobi_svd_n`] stops
+/// without a confirming sweep: its square, 1e-16, is below the orthogonality tolerance
+/// `n ε ≥ 2.2e-16`.
+const FINAL_SWEEP_ANGLE: f64 = 1e-8;
 
 #[inline]
 fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
@@ -742,6 +824,8 @@ struct Work {
     uf: Vec<f64>,
     s_max: f64,
     s_min: f64,
+    /// Whether `w`, `vm`, `s`, `suf`, `uf` hold the SVD of the current triangle.
+    svd_ready: bool,
     g_h: Vec<f64>,
     diag_h: Vec<f64>,
     d: Vec<f64>,
@@ -756,6 +840,8 @@ struct Work {
     hits: Vec<i8>,
     /// Scratch of length `n` for the secular iteration.
     tmp_n: Vec<f64>,
+    /// Scratch of length `n` for the Householder vectors of the SVD's preconditioning.
+    hv: Vec<f64>,
     /// Scratch of length `m` for `Ĵ s`.
     tmp_m: Vec<f64>,
     tmp_m2: Vec<f64>,
@@ -777,6 +863,7 @@ impl Work {
             uf: vec![0.0; n],
             s_max: 0.0,
             s_min: 0.0,
+            svd_ready: false,
             g_h: vec![0.0; n],
             diag_h: vec![0.0; n],
             d: vec![0.0; n],
@@ -789,6 +876,7 @@ impl Work {
             x_on_bound: vec![0.0; n],
             hits: vec![0; n],
             tmp_n: vec![0.0; n],
+            hv: vec![0.0; n],
             tmp_m: vec![0.0; m],
             tmp_m2: vec![0.0; m],
         }
@@ -863,8 +951,9 @@ impl Work {
         (a, b, c)
     }
 
-    /// Build `Ĵ`, `[Ĵ; C^½]` and its SVD. Returns `false` if the SVD failed.
-    fn factorize(&mut self, jac: &DMatrix<f64>, f: &[f64]) -> bool {
+    /// Build `Ĵ` and the QR of `[Ĵ; C^½]`; the SVD of its triangle is formed only when a
+    /// step needs it ([`Work::solve_lsq_trust_region`]).
+    fn factorize(&mut self, jac: &DMatrix<f64>, f: &[f64]) {
         let (m, n) = (self.m, self.n);
         let rows = m + n;
         let js = jac.as_slice();
@@ -883,11 +972,74 @@ impl Work {
         self.qf[..m].copy_from_slice(f);
         self.qf[m..].fill(0.0);
         householder_qr(&mut self.aug, rows, n, &mut self.qf);
+        self.svd_ready = false;
+    }
+
+    /// The Gauss–Newton step `p̂ = −R⁻¹ (Qᵀ[r; 0])₁..ₙ` into `p_h` by back substitution, if
+    /// `A` certainly has full rank in SciPy's sense (`σ_min > ε · m · σ_max`): the Frobenius
+    /// condition number `‖R‖_F ‖R⁻¹‖_F ≥ σ_max / σ_min` is below `1 / (ε m)`. `false`
+    /// (and `p_h` unspecified) otherwise, or if `m < n`; then the SVD decides.
+    fn gauss_newton_by_back_substitution(&mut self) -> bool {
+        let (m, n) = (self.m, self.n);
+        let rows = m + n;
+        if m < n {
+            return false;
+        }
+        let r = |i: usize, j: usize| self.aug[j * rows + i];
+        // R⁻¹ column by column into `w` (upper triangle), and both Frobenius norms.
+        let (mut r_f2, mut inv_f2) = (0.0, 0.0);
         for j in 0..n {
-            for i in 0..n {
-                self.w[j * n + i] = if i <= j { self.aug[j * rows + i] } else { 0.0 };
+            let rjj = r(j, j);
+            self.w[j * n + j] = 1.0 / rjj;
+            for i in (0..j).rev() {
+                let mut acc = 0.0;
+                for k in i + 1..=j {
+                    acc += r(i, k) * self.w[j * n + k];
+                }
+                self.w[j * n + i] = -acc / r(i, i);
+            }
+            for i in 0..=j {
+                r_f2 += r(i, j) * r(i, j);
+                inv_f2 += self.w[j * n + i] * self.w[j * n + i];
             }
         }
+        let kappa_f = sqrt(r_f2 * inv_f2);
+        if !(kappa_f.is_finite() && kappa_f * EPS * (m as f64) < 1.0) {
+            return false;
+        }
+        for i in (0..n).rev() {
+            let mut acc = self.qf[i];
+            for k in i + 1..n {
+                acc += r(i, k) * self.p_h[k];
+            }
+            self.p_h[i] = -acc / r(i, i);
+        }
+        all_finite(&self.p_h)
+    }
+
+    /// The SVD `R = U Σ Vᵀ` of the triangle of the last [`Work::factorize`], with `ŝf` and
+    /// `Uᵀ[r; 0]`. Returns `false` if it failed or met non-finite numbers.
+    fn singular_value_decomposition(&mut self) -> bool {
+        let n = self.n;
+        let rows = self.m + n;
+        // Precondition (Drmač & Veselić, SIAM J. Matrix Anal. Appl. 29, 2008): with
+        // `Rᵀ = Q₂ R₂`, `R = R₂ᵀ Q₂ᵀ`, so the SVD `R₂ᵀ = U Σ Wᵀ` gives `R = U Σ (Q₂ W)ᵀ`.
+        // One-sided Jacobi on the triangle `R₂ᵀ` needs about a third fewer rotations than on
+        // `R` (on the oracle fits: 21 against 31 per SVD, 3.6 sweeps against 5).
+        for j in 0..n {
+            for i in 0..n {
+                self.w[j * n + i] = if j <= i { self.aug[i * rows + j] } else { 0.0 };
+            }
+        }
+        if !small_qr_with_q(&mut self.w, &mut self.vm, &mut self.hv, n) {
+            return false;
+        }
+        for j in 0..n {
+            for i in j + 1..n {
+                self.w.swap(j * n + i, i * n + j);
+            }
+        }
+        // `vm` starts at `Q₂`, so the rotations accumulate `V = Q₂ W` in it.
         if !jacobi_svd(&mut self.w, &mut self.vm, &mut self.tmp_n, n) {
             return false;
         }
@@ -904,7 +1056,8 @@ impl Work {
         }
         self.s_max = s_max;
         self.s_min = s_min;
-        all_finite(&self.s) && all_finite(&self.suf)
+        self.svd_ready = all_finite(&self.s) && all_finite(&self.suf);
+        self.svd_ready
     }
 
     /// `‖suf ⊘ (s² + α)‖` and `φ'(α)`.
@@ -935,10 +1088,20 @@ impl Work {
 
     /// SciPy's `solve_lsq_trust_region` (Moré's method on one SVD) into `p_h`; returns the new
     /// Levenberg–Marquardt parameter.
-    fn solve_lsq_trust_region(&mut self, delta: f64, initial_alpha: f64) -> f64 {
+    fn solve_lsq_trust_region(&mut self, delta: f64, initial_alpha: f64) -> Option<f64> {
         const RTOL: f64 = 0.01;
         const MAX_ITER: usize = 10;
         let (m, n) = (self.m, self.n);
+        if !self.svd_ready {
+            // Most steps near a solution are Gauss–Newton steps inside the region: those need
+            // only the triangle, not its SVD.
+            if self.gauss_newton_by_back_substitution() && norm(&self.p_h) <= delta {
+                return Some(0.0);
+            }
+            if !self.singular_value_decomposition() {
+                return None;
+            }
+        }
         let full_rank = m >= n && self.s_min > EPS * m as f64 * self.s_max;
         if full_rank {
             for k in 0..n {
@@ -946,7 +1109,7 @@ impl Work {
             }
             self.v_times_tmp_neg();
             if norm(&self.p_h) <= delta {
-                return 0.0;
+                return Some(0.0);
             }
         }
         let mut alpha_upper = norm(&self.suf) / delta;
@@ -984,7 +1147,7 @@ impl Work {
         for p in self.p_h.iter_mut() {
             *p *= scale;
         }
-        alpha
+        Some(alpha)
     }
 
     /// SciPy's `select_step`, with the trust-region solution in `p_h` (and `p = D p_h`).
@@ -1326,16 +1489,17 @@ pub fn least_squares_trf<R: Residuals>(
                 w.diag_h[i] = g[i] * dv[i];
                 w.g_h[i] = w.d[i] * g[i];
             }
-            if !w.factorize(&jac, &f) {
-                status = Some(TrfStatus::NumericalFailure);
-                break;
-            }
+            w.factorize(&jac, &f);
 
             let theta = (1.0 - g_norm).max(0.995);
             let mut actual_reduction = -1.0;
             let mut cost_new = cost;
             while actual_reduction <= 0.0 && nfev < max_nfev {
-                alpha = w.solve_lsq_trust_region(delta, alpha);
+                let Some(a) = w.solve_lsq_trust_region(delta, alpha) else {
+                    status = Some(TrfStatus::NumericalFailure);
+                    break;
+                };
+                alpha = a;
                 if !all_finite(&w.p_h) {
                     status = Some(TrfStatus::NumericalFailure);
                     break;
@@ -1428,6 +1592,109 @@ pub fn least_squares_trf<R: Residuals>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+
+    /// A `Work` whose QR triangle is the given column-major upper-triangular `r` (n × n) with
+    /// `Qᵀ[r; 0]` starting `qf`.
+    fn work_with_triangle(m: usize, n: usize, r: &[f64], qf: &[f64]) -> Work {
+        let mut w = Work::new(m, n);
+        let rows = m + n;
+        for j in 0..n {
+            for i in 0..=j {
+                w.aug[j * rows + i] = r[j * n + i];
+            }
+        }
+        w.qf[..n].copy_from_slice(qf);
+        w
+    }
+
+    fn random_triangle(rng: &mut SmallRng, n: usize, scale: f64) -> Vec<f64> {
+        let mut r = vec![0.0; n * n];
+        for j in 0..n {
+            for i in 0..=j {
+                r[j * n + i] = scale * rng.random_range(-1.0..1.0);
+            }
+            // Column scales over six decades, as power-law Jacobians have.
+            let s = 10f64.powf(rng.random_range(-3.0..3.0));
+            for i in 0..=j {
+                r[j * n + i] *= s;
+            }
+            r[j * n + j] += scale * s * rng.random_range(0.5..1.0).copysign(r[j * n + j]);
+        }
+        r
+    }
+
+    /// The preconditioned SVD reconstructs the triangle (`R = U Σ Vᵀ`, `V` orthogonal), for
+    /// sizes 1–13 (the monomorphised ones and the general one), at ordinary scales and at
+    /// scales where `d² + 4γ²` overflows (the ζ form of the rotation).
+    #[test]
+    fn preconditioned_svd_reconstructs_the_triangle() {
+        let mut rng = SmallRng::seed_from_u64(7);
+        for n in 1..=13 {
+            for scale in [1.0, 1e-3, 1e140] {
+                let r = random_triangle(&mut rng, n, scale);
+                let mut w = work_with_triangle(2 * n, n, &r, &vec![1.0; n]);
+                assert!(w.singular_value_decomposition(), "n {n} scale {scale}");
+                let norm_r = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+                for i in 0..n {
+                    for j in 0..n {
+                        let rec: f64 = (0..n).map(|k| w.w[k * n + i] * w.vm[k * n + j]).sum();
+                        assert!(
+                            (rec - r[j * n + i]).abs() <= 1e-13 * norm_r,
+                            "n {n} scale {scale}: ({i}, {j}) {rec} vs {}",
+                            r[j * n + i]
+                        );
+                        let vtv: f64 = (0..n).map(|k| w.vm[i * n + k] * w.vm[j * n + k]).sum();
+                        let expected = if i == j { 1.0 } else { 0.0 };
+                        assert!(
+                            (vtv - expected).abs() < 1e-13,
+                            "n {n}: VᵀV ({i}, {j}) {vtv}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Where the condition bound proves full rank, the Gauss–Newton step by back
+    /// substitution is the SVD's `−V Σ⁻¹ Uᵀ qf`; a singular triangle is left to the SVD.
+    #[test]
+    fn back_substituted_gauss_newton_step_equals_the_svd_step() {
+        let mut rng = SmallRng::seed_from_u64(11);
+        for n in 1..=8 {
+            for _ in 0..20 {
+                let r = random_triangle(&mut rng, n, 1.0);
+                let qf: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let mut w = work_with_triangle(3 * n, n, &r, &qf);
+                if !w.gauss_newton_by_back_substitution() {
+                    continue;
+                }
+                let by_back_substitution = w.p_h.clone();
+                assert!(w.singular_value_decomposition());
+                for k in 0..n {
+                    w.tmp_n[k] = w.uf[k] / w.s[k];
+                }
+                w.v_times_tmp_neg();
+                let scale = norm(&w.p_h);
+                for (a, b) in by_back_substitution.iter().zip(&w.p_h) {
+                    assert!((a - b).abs() <= 1e-9 * scale, "n {n}: {a} vs {b}");
+                }
+            }
+            // Singular, and nearly so (σ_min/σ_max ≈ 1e-20 < ε m: rank deficient for SciPy).
+            for last in [0.0, 1e-20] {
+                if n == 1 && last != 0.0 {
+                    continue; // a 1 × 1 triangle is never ill-conditioned
+                }
+                let mut singular = random_triangle(&mut rng, n, 1.0);
+                for i in 0..n {
+                    singular[(n - 1) * n + i] *= 1e-3;
+                }
+                singular[(n - 1) * n + n - 1] = last;
+                let mut w = work_with_triangle(3 * n, n, &singular, &vec![1.0; n]);
+                assert!(!w.gauss_newton_by_back_substitution(), "n {n}, last {last}");
+            }
+        }
+    }
 
     #[test]
     fn next_after_steps_one_ulp() {
@@ -1443,7 +1710,7 @@ mod tests {
         let n = 3;
         let a = [2.0, -1.0, 0.5, 1.0, 3.0, 0.0, 0.25, 0.0, 1.0];
         let mut w = a;
-        let mut vm = [0.0; 9];
+        let mut vm = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let mut scratch = [0.0; 3];
         assert!(jacobi_svd(&mut w, &mut vm, &mut scratch, n));
         // a = (U Σ) Vᵀ

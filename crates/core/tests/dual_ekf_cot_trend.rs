@@ -6,9 +6,11 @@
 //! the minimum inside the bounds (L_H = 32 mm), falling as 1/S_L (minimum on the S_L bound).
 //! The filter sees only noisy measurements at the gaits it walked. Measured over these 12
 //! seeds after 45 cycles with the filter's defaults (session 6): without the trend the median
-//! gap to the optimum is 0.92 % and 2 seeds end on the L_H bound (9.8–9.9 %); with it the
-//! median is below 0.01 % and no seed stays on the bound. (With the reflected dither of
-//! session 3–5 it was 3.2 % and 4 seeds without the trend, 0.24 % and one seed with it.)
+//! gap to the optimum is 0.92 % and one seed ends on the L_H bound (9.8 %); with it the
+//! median is below 0.01 %, the worst 0.05 %, and no seed stays on the bound. (With the
+//! reflected dither of sessions 3–5 it was 3.2 % and 4 seeds on the bound without the trend,
+//! 0.24 % and one seed with it.) Which seeds the plain stack leaves on the bound moves with
+//! the rounding of the fits, so the test compares worst cases, not counts.
 
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
@@ -104,9 +106,18 @@ fn issue4_cot_trend_finds_an_interior_leg_height_optimum() {
         100.0 * median,
         100.0 * median0
     );
-    // The plain stack ends on the L_H bound in a sixth of the seeds; the trend frees them.
+    // The plain stack leaves some seed on the L_H bound, far from the optimum; with the
+    // trend every seed ends within 1 % of it.
+    let worst = with[with.len() - 1];
+    let worst0 = without[without.len() - 1];
     assert!(
-        trapped0 >= 2 && trapped < trapped0,
+        worst < 0.01 && worst0 > 0.05 && trapped == 0 && trapped0 >= 1,
+        "worst gap {:.2} % with the trend, {:.2} % without",
+        100.0 * worst,
+        100.0 * worst0
+    );
+    assert!(
+        trapped < trapped0,
         "seeds left on the L_H bound: {trapped} with the trend, {trapped0} without"
     );
 }
