@@ -12,6 +12,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dt: f64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(1e-3);
     let dur: f64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(20.0);
     let iters: usize = args.get(4).map(|s| s.parse()).transpose()?.unwrap_or(1);
+    let pgs: usize = args.get(5).map(|s| s.parse()).transpose()?.unwrap_or(1);
     let mut robot = RobotDescription::phantomx();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(p) = env("PUNCH") {
@@ -20,10 +21,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut cfg = SimConfig {
         dt_s: dt,
         solver_iterations: iters,
+        pgs_iterations: pgs,
         ..SimConfig::default()
     };
     if std::env::var("IMPULSE").is_ok() {
         cfg.joints = terrastride_sim::hexapod::JointModel::Impulse;
+    }
+    if std::env::var("LEGMB").is_ok() {
+        cfg.joints = terrastride_sim::hexapod::JointModel::LegMultibodies;
     }
     if let Some(f) = env("GEAR_FRICTION") {
         cfg.gear_friction_nm = f;

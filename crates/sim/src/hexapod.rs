@@ -4,7 +4,8 @@
 //! The body and the 18 leg links are rapier rigid bodies without colliders; mass properties
 //! are set directly from the robot description (body: uniform box; coxa and femur: rods along
 //! the link; tibia: rod plus the foot sphere at its end). They form one reduced-coordinate
-//! multibody (6 free-floating DoF + 18 revolute joints). Per joint DoF the multibody carries
+//! multibody (6 free-floating DoF + 18 revolute joints; [`JointModel`] has experimental
+//! alternatives). Per joint DoF the multibody carries
 //! the servo's reflected rotor inertia (armature), its back-EMF slope plus bearing damping
 //! (implicit viscous damping) and gear friction (implicit Coulomb joint friction); the
 //! remaining servo torque `τ_stall · duty` and the contact forces are applied explicitly as
@@ -102,6 +103,15 @@ pub enum JointModel {
     /// link's inertia about its joint axis, damping and gear friction (regularised over
     /// 0.05 rad/s) are explicit torques. Experimental: faster per step, less accurate.
     Impulse,
+    /// One reduced-coordinate multibody per leg (root: the coxa link, free-floating; femur
+    /// and tibia as multibody revolute joints, 8 DoF each), each attached to the body (a plain
+    /// rigid body) by an impulse revolute joint at the coxa. Femur and tibia servo properties
+    /// are implicit in the leg's multibody as in [`JointModel::Multibody`]; at the coxa they
+    /// are as in [`JointModel::Impulse`] (armature added to the coxa link's inertia about its
+    /// axis, damping and gear friction explicit). Experimental: about half the multibody's
+    /// cost per step; within 5 % of the converged reference at dt 1 ms with
+    /// [`SimConfig::pgs_iterations`] = 4, or at 0.5 ms.
+    LegMultibodies,
 }
 
 /// What the simulated Present Load register reports.
@@ -127,8 +137,12 @@ pub struct ElectricalConfig {
 pub struct SimConfig {
     /// Physics step, s (default 1 ms, the fastest step that passes the accuracy test).
     pub dt_s: f64,
-    /// Rapier solver iterations per step.
+    /// Rapier solver iterations per step (rapier's substeps: each one rebuilds the multibody
+    /// mass matrices).
     pub solver_iterations: usize,
+    /// Rapier's internal Gauss–Seidel iterations per solver iteration (cheap: the mass
+    /// matrices are not rebuilt). Default 1.
+    pub pgs_iterations: usize,
     /// Seed of every random element (terrain relief, telemetry drops and jitter).
     pub seed: u64,
     /// Servo telemetry.
@@ -156,6 +170,7 @@ impl Default for SimConfig {
             // joint loads and bus current (see BENCHMARKS.md, "Simulator").
             dt_s: 1e-3,
             solver_iterations: 1,
+            pgs_iterations: 1,
             seed: 0,
             telemetry: TelemetryConfig::paper(),
             electrical: ElectricalConfig {
@@ -187,6 +202,13 @@ impl SimConfig {
             return bad(
                 "solver_iterations",
                 self.solver_iterations as f64,
+                "must be in [1, 100]",
+            );
+        }
+        if self.pgs_iterations == 0 || self.pgs_iterations > 100 {
+            return bad(
+                "pgs_iterations",
+                self.pgs_iterations as f64,
                 "must be in [1, 100]",
             );
         }
@@ -249,6 +271,20 @@ struct Joint {
     max_duty: f64,
     /// No drive at all (torque off): no PWM, no back-EMF braking.
     limp: bool,
+    /// Where rapier holds this joint's damping and friction.
+    dissipation: Dissipation,
+}
+
+/// Where a joint's damping and gear friction live.
+#[derive(Clone, Copy, Debug)]
+enum Dissipation {
+    /// Implicit in a multibody (DoF `dof` of the multibody that holds `handle`).
+    Multibody {
+        handle: MultibodyJointHandle,
+        dof: usize,
+    },
+    /// Damping and friction as explicit torques.
+    Explicit,
 }
 
 /// One joint's servo as the simulator has it at the end of the last step.
@@ -315,9 +351,6 @@ pub struct Hexapod {
     body: RigidBodyHandle,
     tibiae: Vec<RigidBodyHandle>,
     joints: Vec<Joint>,
-    /// The multibody and each joint's DoF in it (empty for impulse joints).
-    multibody: Option<MultibodyJointHandle>,
-    dof_ids: Vec<usize>,
     /// Joint damping without the motor's back-EMF (a limp joint's), N·m·s/rad.
     bearing_damping: f64,
     foot_local: Vec3,
@@ -390,6 +423,7 @@ impl Hexapod {
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = config.dt_s;
         world.integration_parameters.num_solver_iterations = config.solver_iterations;
+        world.integration_parameters.num_internal_pgs_iterations = config.pgs_iterations;
 
         let b = &robot.body;
         let [hx, hy, hz] = b.half_extents;
@@ -420,9 +454,11 @@ impl Hexapod {
             + t.foot_mass * (com_z + rod_len).powi(2);
         let tib_long = rod_long + sphere;
 
+        let damping = servo.back_emf_damping() + t.joint_damping;
         let mut tibiae = Vec::with_capacity(n_legs);
         let mut joints = Vec::with_capacity(3 * n_legs);
-        let mut handles = Vec::new();
+        // Per joint: its multibody joint handle, if it is one.
+        let mut handles: Vec<Option<MultibodyJointHandle>> = Vec::new();
         for (leg, mount) in robot.legs.iter().enumerate() {
             let yaw = Quat::from_rotation_z(mount.mount_yaw);
             let out = yaw * Vector::X; // leg direction at zero coxa angle, body-aligned frames
@@ -430,10 +466,12 @@ impl Hexapod {
             let mount_b = v3(mount.mount_in_body);
             let body_pos = Vector::new(0.0, 0.0, body_z0);
             let impulse = config.joints == JointModel::Impulse;
+            let leg_mb = config.joints == JointModel::LegMultibodies;
             let q = q_neutral[leg];
             // Multibody: zero-angle poses (forward kinematics sets the angles below).
-            // Impulse: the bodies are placed at the stance's poses directly.
-            let (r_coxa, r_femur, r_tibia) = if impulse {
+            // Impulse and per-leg multibodies: the bodies are placed at the stance's poses
+            // (for the latter, forward kinematics then re-places femur and tibia from the coxa).
+            let (r_coxa, r_femur, r_tibia) = if impulse || leg_mb {
                 let rc = Quat::from_rotation_z(q[0]);
                 let rf = rc * Quat::from_axis_angle(pitch_axis, q[1]);
                 let rt = rf * Quat::from_axis_angle(pitch_axis, q[2]);
@@ -442,17 +480,28 @@ impl Hexapod {
                 (Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY)
             };
             let arm = if impulse { servo.armature } else { 0.0 };
+            let arm_coxa = if impulse || leg_mb {
+                servo.armature
+            } else {
+                0.0
+            };
             let coxa_origin = body_pos + mount_b;
             let femur_origin = coxa_origin + r_coxa * (out * t.coxa_length);
             let tibia_origin = femur_origin + r_femur * (out * t.femur_length);
 
+            // The coxa's centre of mass in its frame. With per-leg multibodies the coxa is a
+            // free-floating multibody root, and rapier 0.36 integrates a free root's pose about
+            // its frame origin with the velocity of its centre of mass, so the coxa's frame is
+            // put at its centre of mass there (the joints' anchors shift to match).
+            let coxa_com = out * (0.5 * t.coxa_length);
+            let coxa_shift = if leg_mb { coxa_com } else { Vector::ZERO };
             let coxa = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .pose(Pose::from_parts(coxa_origin, r_coxa))
+                    .pose(Pose::from_parts(coxa_origin + r_coxa * coxa_shift, r_coxa))
                     .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                        out * (0.5 * t.coxa_length),
+                        coxa_com - coxa_shift,
                         t.coxa_mass,
-                        Vector::new(coxa_long, coxa_trans, coxa_trans + arm),
+                        Vector::new(coxa_long, coxa_trans, coxa_trans + arm_coxa),
                         yaw,
                     ))
                     .can_sleep(false),
@@ -485,7 +534,7 @@ impl Hexapod {
                     coxa,
                     femur,
                     pitch_axis,
-                    out * t.coxa_length,
+                    out * t.coxa_length - coxa_shift,
                     JointRole::Femur,
                 ),
                 (
@@ -497,18 +546,29 @@ impl Hexapod {
                 ),
             ];
             for (j, (parent, child, axis, anchor1, _role)) in specs.into_iter().enumerate() {
+                let anchor2 = if j == 0 { -coxa_shift } else { Vector::ZERO };
                 let joint = RevoluteJointBuilder::new(axis)
                     .local_anchor1(anchor1)
-                    .local_anchor2(Vector::ZERO)
+                    .local_anchor2(anchor2)
                     .contacts_enabled(false);
-                if impulse {
+                let dissipation = if impulse {
                     world.insert_impulse_joint(parent, child, joint);
+                    handles.push(None);
+                    Dissipation::Explicit
+                } else if leg_mb && j == 0 {
+                    // The coxa: an impulse joint, damping and friction explicit as for
+                    // `Impulse` (a rapier velocity motor as implicit damping, tried instead,
+                    // was less accurate at 1 ms: coxa load +5.4 % against +2.1 %).
+                    world.insert_impulse_joint(parent, child, joint);
+                    handles.push(None);
+                    Dissipation::Explicit
                 } else {
                     let h = world
                         .insert_multibody_joint(parent, child, joint)
                         .ok_or_else(|| SimError::Stance("multibody joint refused".into()))?;
-                    handles.push(h);
-                }
+                    handles.push(Some(h));
+                    Dissipation::Explicit // set to the multibody's DoF below
+                };
                 joints.push(Joint {
                     parent,
                     child,
@@ -519,43 +579,55 @@ impl Hexapod {
                     omega: 0.0,
                     max_duty: 1.0,
                     limp: false,
+                    dissipation,
                 });
             }
             tibiae.push(tibia);
         }
 
-        // Joint-space servo properties and the initial angles, on the assembled multibody.
-        let damping = servo.back_emf_damping() + t.joint_damping;
-        let handles_ok = handles.is_empty() || handles.len() == joints.len();
-        if !handles_ok {
+        // Joint-space servo properties and the initial angles, on the assembled multibodies.
+        if handles.len() != joints.len() {
             return Err(SimError::Stance("multibody joints missing".into()));
         }
-        let mut dof_ids = Vec::with_capacity(handles.len());
-        if let Some((mb, _)) = handles.first().and_then(|h| world.multibody_joints.get(*h)) {
-            let ndofs = mb.ndofs();
-            let mut disp = vec![0.0; ndofs];
-            for h in &handles {
-                if let Some(link) = world
+        let mut roots: Vec<MultibodyJointHandle> = Vec::new();
+        for (k, h) in handles.iter().enumerate() {
+            let Some(h) = *h else { continue };
+            let (mb, link_id) = world
+                .multibody_joints
+                .get_mut(h)
+                .ok_or_else(|| SimError::Stance("multibody links not found".into()))?;
+            let dof = mb
+                .link(link_id)
+                .ok_or_else(|| SimError::Stance("multibody links not found".into()))?
+                .assembly_id();
+            mb.armature_mut()[dof] = servo.armature;
+            mb.damping_mut()[dof] = damping;
+            mb.frictions_mut()[dof] = servo.gear_friction;
+            let mut disp = vec![0.0; mb.ndofs()];
+            disp[dof] = q_neutral[k / 3][k % 3];
+            mb.apply_displacements(&disp);
+            joints[k].dissipation = Dissipation::Multibody { handle: h, dof };
+            // One handle per multibody is enough to run its forward kinematics.
+            let root = mb.root().rigid_body_handle();
+            if !roots.iter().any(|r| {
+                world
                     .multibody_joints
-                    .get(*h)
-                    .and_then(|(mb, link_id)| mb.link(link_id))
-                {
-                    dof_ids.push(link.assembly_id());
+                    .get(*r)
+                    .is_some_and(|(m, _)| m.root().rigid_body_handle() == root)
+            }) {
+                roots.push(h);
+            }
+        }
+        for h in &roots {
+            if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
+                if config.joints == JointModel::LegMultibodies {
+                    // rapier gives a free root's angular DoFs a default damping of
+                    // 0.1 N·m·s/rad on the link's absolute angular velocity; on a coxa that is
+                    // 40 % of the servo's back-EMF damping about the coxa axis. Remove it.
+                    for d in mb.damping_mut().iter_mut().take(6) {
+                        *d = 0.0;
+                    }
                 }
-            }
-            if dof_ids.len() != handles.len() {
-                return Err(SimError::Stance("multibody links not found".into()));
-            }
-            for (k, id) in dof_ids.iter().enumerate() {
-                disp[*id] = q_neutral[k / 3][k % 3];
-            }
-            if let Some((mb, _)) = world.multibody_joints.get_mut(handles[0]) {
-                for id in &dof_ids {
-                    mb.armature_mut()[*id] = servo.armature;
-                    mb.damping_mut()[*id] = damping;
-                    mb.frictions_mut()[*id] = servo.gear_friction;
-                }
-                mb.apply_displacements(&disp);
                 mb.forward_kinematics(&world.bodies, true);
                 mb.update_rigid_bodies(&mut world.bodies, false);
             }
@@ -575,8 +647,6 @@ impl Hexapod {
             body,
             tibiae,
             joints,
-            multibody: handles.first().copied(),
-            dof_ids,
             bearing_damping: t.joint_damping,
             foot_local: Vector::new(0.0, 0.0, -rod_len),
             foot_radius: t.foot_radius,
@@ -748,13 +818,14 @@ impl Hexapod {
         let limp = !(enabled && max_duty > 0.0);
         j.limp = limp;
         j.max_duty = if limp { 0.0 } else { max_duty.min(1.0) };
-        if let (Some(h), Some(&dof)) = (self.multibody, self.dof_ids.get(joint)) {
-            if let Some((mb, _)) = self.world.multibody_joints.get_mut(h) {
-                mb.damping_mut()[dof] = if limp {
-                    self.bearing_damping
-                } else {
-                    self.joint_damping
-                };
+        let damping = if limp {
+            self.bearing_damping
+        } else {
+            self.joint_damping
+        };
+        if let Dissipation::Multibody { handle, dof } = j.dissipation {
+            if let Some((mb, _)) = self.world.multibody_joints.get_mut(handle) {
+                mb.damping_mut()[dof] = damping;
             }
         }
         Ok(())
@@ -816,8 +887,8 @@ impl Hexapod {
             self.joints[k].duty = duty;
             current += self.servo.supply_current(duty, j.omega);
             let mut tau = self.servo.stall_torque * duty;
-            if self.config.joints == JointModel::Impulse {
-                // Implicit in the multibody; explicit here.
+            if let Dissipation::Explicit = j.dissipation {
+                // Implicit in a multibody; explicit here.
                 let damping = if j.limp {
                     self.bearing_damping
                 } else {

@@ -231,6 +231,39 @@ fn issue3_impulse_joint_model_agrees_with_multibody_at_small_step() {
     assert!((im - ii).abs() < 0.05 * im, "{im} A vs {ii} A");
 }
 
+#[test]
+fn per_leg_multibodies_agree_with_the_full_multibody() {
+    use terrastride_sim::hexapod::JointModel;
+    let robot = RobotDescription::phantomx();
+    let run = |joints: JointModel, pgs_iterations: usize| {
+        let cfg = SimConfig {
+            joints,
+            pgs_iterations,
+            ..SimConfig::default()
+        };
+        let mut sim = Hexapod::new(&robot, Terrain::builtin("concrete").unwrap(), cfg).unwrap();
+        // A limp coxa and a capped femur exercise both places damping lives (the coxa's
+        // explicit torque, the femur's multibody DoF).
+        sim.set_joint_drive(0, false, 0.0).unwrap();
+        sim.set_joint_drive(4, true, 0.8).unwrap();
+        let mut cpg = TripodCpg::new(&robot, params(), GaitBounds::for_robot(&robot)).unwrap();
+        drive(&mut sim, &mut cpg, 0.01, 1.5, |_, _| {}).unwrap();
+        (sim.body_position_in_world(), sim.stats())
+    };
+    let (pm, sm) = run(JointModel::Multibody, 1);
+    let (pl, sl) = run(JointModel::LegMultibodies, 4);
+    assert!(sl.min_up_z > 0.99 && sm.min_up_z > 0.99);
+    let d = ((pm[0] - pl[0]).powi(2) + (pm[1] - pl[1]).powi(2)).sqrt();
+    assert!(d < 0.01, "multibody {pm:?} vs per-leg multibodies {pl:?}");
+    let im = sm.charge_as / sm.duration_s;
+    let il = sl.charge_as / sl.duration_s;
+    assert!((im - il).abs() < 0.05 * im, "{im} A vs {il} A");
+    for role in 0..3 {
+        let (a, b) = (sm.abs_torque_integral[role], sl.abs_torque_integral[role]);
+        assert!((a - b).abs() < 0.1 * a, "role {role}: {a} vs {b}");
+    }
+}
+
 /// The bus-current readings are means over their sample period (an averaging sensor), so
 /// their average equals the integrated charge; point samples of the chattering servo current
 /// aliased by up to 80 % (issue 4).
