@@ -278,10 +278,10 @@ impl DualEkfConfig {
     /// paper's adaptation trials, `terrastride-lab`): DESIGN.md §3.4's fix 3 as written,
     /// `d = max(0.1 · 0.93^k, 0.03) · range` reflected at the bounds, and a 25-cycle trend
     /// window. It explores less than [`DualEkfConfig::new`]'s schedule, so the nominal gait
-    /// settles sooner (on the simulated robot every trial converged within the paper's
-    /// 42.9 s), but on a flat objective it settles less accurately (the issue-2 synthetic
-    /// campaigns: worst P error 13 % of the range at 1 % noise, where the default's is 9 %;
-    /// see the module docs, fix 3).
+    /// settles sooner (on the simulated robot every `cot` trial of `reproduce` converged
+    /// within the paper's 42.9 s), but on a flat objective it settles less accurately (the
+    /// issue-2 synthetic campaigns at 1 % noise, worst P error in % of the range: torque 13
+    /// against the default's 5.8, cot 74 against 9.2; see the module docs, fix 3).
     pub fn with_fast_settling(mut self) -> Self {
         self.dither_initial = 0.1;
         self.dither_decay = 0.93;

@@ -48,7 +48,8 @@
 //!   Frobenius condition number `‖R‖_F ‖R⁻¹‖_F`, an upper bound of `σ_max / σ_min`, already
 //!   proves full rank: the step is then `−R⁻¹ (Qᵀ[r; 0])₁..ₙ` by back substitution, the same
 //!   step up to rounding (SciPy forms it from its SVD of `Ĵ`; on the oracle fits about a third
-//!   of the steps are such, and a fit of trf_case0 takes a fifth less time);
+//!   of the steps are such; with the preconditioned SVD a fit of trf_case0 takes 0.8–0.9× the
+//!   time);
 //! * otherwise `p̂(α) = −V (ŝf ⊘ (σ² + α))` and `α ≥ 0` is found by Moré's safeguarded
 //!   Newton iteration on the secular equation `φ(α) = ‖p̂(α)‖ − Δ = 0`, with
 //!   `φ'(α) = −Σ ŝf_k² / (σ_k² + α)³ / ‖p̂(α)‖`, bracket `[α_l, α_u]`, `α_u = ‖ŝf‖/Δ`,
@@ -722,16 +723,17 @@ fn jacobi_svd_n<const N: usize>(
             *nk = dot(c, c);
         }
         let mut rotated = false;
-        let mut largest_t = 0.0f64;
         for i in 0..n {
             for j in i + 1..n {
                 let (alpha, beta) = (norms2[i], norms2[j]);
                 let gamma = dot(&w[i * n..(i + 1) * n], &w[j * n..(j + 1) * n]);
-                // `|γ| ≤ tol √α √β`, without the square roots where `αβ` is finite
-                // (`γ² ≤ αβ` by Cauchy–Schwarz, so `γ²` is finite then too).
+                // `|γ| ≤ tol √α √β`, without the square roots where `tol² αβ` is a normal
+                // number (`γ² ≤ αβ` by Cauchy–Schwarz, so `γ²` neither overflows then nor
+                // underflows unnoticed).
                 let ab = alpha * beta;
-                let orthogonal = if ab.is_finite() {
-                    gamma * gamma <= tol2 * ab
+                let bound = tol2 * ab;
+                let orthogonal = if bound.is_finite() && bound >= f64::MIN_POSITIVE {
+                    gamma * gamma <= bound
                 } else {
                     abs(gamma) <= tol * sqrt(alpha) * sqrt(beta)
                 };
@@ -744,14 +746,14 @@ fn jacobi_svd_n<const N: usize>(
                 // one square root and division fewer on the chain each rotation waits for.
                 let d = beta - alpha;
                 let r2 = d * d + 4.0 * gamma * gamma;
-                let (t, c) = if r2.is_finite() && r2 > 0.0 {
+                let (t, c) = if r2.is_normal() {
                     let r = sqrt(r2);
                     let ad = abs(d);
                     let negative = d != 0.0 && ((d < 0.0) != (gamma < 0.0));
                     let t = 2.0 * abs(gamma) / (ad + r);
                     (if negative { -t } else { t }, sqrt((ad + r) / (2.0 * r)))
                 } else {
-                    // Squares out of range: the ζ form.
+                    // Squares out of the normal range: the ζ form.
                     let zeta = d / (2.0 * gamma);
                     let az = abs(zeta);
                     let t = if az > 1e150 {
@@ -771,23 +773,14 @@ fn jacobi_svd_n<const N: usize>(
                 norms2[i] = (alpha - t * gamma).max(0.0);
                 norms2[j] = beta + t * gamma;
                 rotated = true;
-                largest_t = largest_t.max(abs(t));
             }
         }
-        // Jacobi converges quadratically: after a sweep whose rotations were all below
-        // `√tol`-ish angles the columns are orthogonal to `tol`, and the sweep that would only
-        // confirm it is skipped.
-        if !rotated || largest_t < FINAL_SWEEP_ANGLE {
+        if !rotated {
             return true;
         }
     }
     false
 }
-
-/// Largest rotation tangent of a one-sided Jacobi sweep after which [`jacobi_svd_n`] stops
-/// without a confirming sweep: its square, 1e-16, is below the orthogonality tolerance
-/// `n ε ≥ 2.2e-16`.
-const FINAL_SWEEP_ANGLE: f64 = 1e-8;
 
 #[inline]
 fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
@@ -1624,17 +1617,50 @@ mod tests {
         r
     }
 
-    /// The preconditioned SVD reconstructs the triangle (`R = U Σ Vᵀ`, `V` orthogonal), for
-    /// sizes 1–13 (the monomorphised ones and the general one), at ordinary scales and at
-    /// scales where `d² + 4γ²` overflows (the ζ form of the rotation).
+    /// `w = U Σ` has orthogonal columns to the Jacobi tolerance (a few ulps of slack).
+    fn assert_columns_orthogonal(w: &[f64], n: usize, what: &str) {
+        for i in 0..n {
+            for j in i + 1..n {
+                let (ci, cj) = (&w[i * n..(i + 1) * n], &w[j * n..(j + 1) * n]);
+                let g = dot(ci, cj).abs();
+                let bound = 4.0 * EPS * n as f64 * norm(ci) * norm(cj);
+                assert!(
+                    g <= bound,
+                    "{what}: columns {i}, {j}: |γ| {g:e} > {bound:e}"
+                );
+            }
+        }
+    }
+
+    /// The preconditioned SVD reconstructs the triangle (`R = U Σ Vᵀ`, `V` orthogonal) with
+    /// orthogonal columns of `U Σ`, for sizes 1–13 (the monomorphised ones and the general
+    /// one), at ordinary scales, at scales where `d² + 4γ²` overflows or underflows (the ζ
+    /// form of the rotation and the square-root orthogonality test), and on strongly graded
+    /// triangles whose small rotation tangents hide columns far from orthogonal.
     #[test]
     fn preconditioned_svd_reconstructs_the_triangle() {
         let mut rng = SmallRng::seed_from_u64(7);
+        let graded = [6e-10, 0.0, 0.0, -1.47e-19, 1.3333, 0.0, 6.2e-27, 8e7, 6e7];
+        let tiny: Vec<f64> = [1.0, 0.0, 0.0, 1.0, 1e-4, 0.0, 0.3, -1.0, 2.0]
+            .iter()
+            .map(|v| v * 1e-81)
+            .collect();
+        for fixed in [&graded[..], &tiny[..]] {
+            let mut w = work_with_triangle(6, 3, fixed, &[1.0; 3]);
+            assert!(w.singular_value_decomposition());
+            assert_columns_orthogonal(&w.w, 3, "fixed case");
+        }
+        // The graded case's smallest singular value, 6e-10 (to 1e-6 relative).
+        let mut w = work_with_triangle(6, 3, &graded, &[1.0; 3]);
+        assert!(w.singular_value_decomposition());
+        let s_min = w.s.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!((s_min / 6e-10 - 1.0).abs() < 1e-6, "σ_min {s_min:e}");
         for n in 1..=13 {
-            for scale in [1.0, 1e-3, 1e140] {
+            for scale in [1.0, 1e-3, 1e140, 1e-150] {
                 let r = random_triangle(&mut rng, n, scale);
                 let mut w = work_with_triangle(2 * n, n, &r, &vec![1.0; n]);
                 assert!(w.singular_value_decomposition(), "n {n} scale {scale}");
+                assert_columns_orthogonal(&w.w, n, &format!("n {n} scale {scale}"));
                 let norm_r = r.iter().map(|v| v * v).sum::<f64>().sqrt();
                 for i in 0..n {
                     for j in 0..n {
@@ -1661,6 +1687,7 @@ mod tests {
     #[test]
     fn back_substituted_gauss_newton_step_equals_the_svd_step() {
         let mut rng = SmallRng::seed_from_u64(11);
+        let mut proven = 0;
         for n in 1..=8 {
             for _ in 0..20 {
                 let r = random_triangle(&mut rng, n, 1.0);
@@ -1669,6 +1696,7 @@ mod tests {
                 if !w.gauss_newton_by_back_substitution() {
                     continue;
                 }
+                proven += 1;
                 let by_back_substitution = w.p_h.clone();
                 assert!(w.singular_value_decomposition());
                 for k in 0..n {
@@ -1694,6 +1722,8 @@ mod tests {
                 assert!(!w.gauss_newton_by_back_substitution(), "n {n}, last {last}");
             }
         }
+        // Column scales over six decades keep κ far below 1/(ε m): the bound proves nearly all.
+        assert!(proven >= 144, "{proven} of 160 triangles proven full rank");
     }
 
     #[test]

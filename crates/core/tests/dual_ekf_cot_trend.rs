@@ -10,7 +10,7 @@
 //! median is below 0.01 %, the worst 0.05 %, and no seed stays on the bound. (With the
 //! reflected dither of sessions 3–5 it was 3.2 % and 4 seeds on the bound without the trend,
 //! 0.24 % and one seed with it.) Which seeds the plain stack leaves on the bound moves with
-//! the rounding of the fits, so the test compares worst cases, not counts.
+//! the rounding of the fits, so the test asserts the medians and the trend's worst case.
 
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
@@ -106,18 +106,14 @@ fn issue4_cot_trend_finds_an_interior_leg_height_optimum() {
         100.0 * median,
         100.0 * median0
     );
-    // The plain stack leaves some seed on the L_H bound, far from the optimum; with the
-    // trend every seed ends within 1 % of it.
+    // With the trend every seed ends within 1 % of the optimum, none on the L_H bound. (How
+    // many seeds the plain stack leaves there moves with the rounding of the fits, so it is
+    // printed, not asserted.)
     let worst = with[with.len() - 1];
-    let worst0 = without[without.len() - 1];
     assert!(
-        worst < 0.01 && worst0 > 0.05 && trapped == 0 && trapped0 >= 1,
-        "worst gap {:.2} % with the trend, {:.2} % without",
-        100.0 * worst,
-        100.0 * worst0
-    );
-    assert!(
-        trapped < trapped0,
-        "seeds left on the L_H bound: {trapped} with the trend, {trapped0} without"
+        worst < 0.01 && trapped == 0,
+        "worst gap with the trend {:.2} %; seeds on the L_H bound: {trapped} with the trend, \
+         {trapped0} without",
+        100.0 * worst
     );
 }

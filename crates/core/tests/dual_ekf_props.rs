@@ -59,9 +59,11 @@ fn check(objective: Objective, centred: bool, dither_floor: f64, cycles: &[WildC
     let lo = [20.0, 20.0];
     let hi = [50.0, 240.0];
     let mut cfg = DualEkfConfig::new(lo.to_vec(), hi.to_vec(), objective).unwrap();
-    if centred {
-        cfg.dither_at_bound = DitherAtBound::Centre;
-    }
+    cfg.dither_at_bound = if centred {
+        DitherAtBound::Centre
+    } else {
+        DitherAtBound::Reflect
+    };
     cfg.dither_floor = dither_floor;
     let mut f = DualEkf::new(cfg, &[35.0, 130.0]).unwrap();
     for (ch, cot, sigma, g, follow) in cycles {
