@@ -1086,8 +1086,8 @@ impl Work {
         const MAX_ITER: usize = 10;
         let (m, n) = (self.m, self.n);
         if !self.svd_ready {
-            // Most steps near a solution are Gauss–Newton steps inside the region: those need
-            // only the triangle, not its SVD.
+            // A Gauss–Newton step inside the region (about a third of the solves on the
+            // oracle fits) needs only the triangle, not its SVD.
             if self.gauss_newton_by_back_substitution() && norm(&self.p_h) <= delta {
                 return Some(0.0);
             }

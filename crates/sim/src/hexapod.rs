@@ -589,7 +589,8 @@ impl Hexapod {
         if handles.len() != joints.len() {
             return Err(SimError::Stance("multibody joints missing".into()));
         }
-        let mut roots: Vec<MultibodyJointHandle> = Vec::new();
+        // One joint handle per multibody (keyed by its root body) runs its forward kinematics.
+        let mut roots: Vec<(RigidBodyHandle, MultibodyJointHandle)> = Vec::new();
         for (k, h) in handles.iter().enumerate() {
             let Some(h) = *h else { continue };
             let (mb, link_id) = world
@@ -607,23 +608,18 @@ impl Hexapod {
             disp[dof] = q_neutral[k / 3][k % 3];
             mb.apply_displacements(&disp);
             joints[k].dissipation = Dissipation::Multibody { handle: h, dof };
-            // One handle per multibody is enough to run its forward kinematics.
             let root = mb.root().rigid_body_handle();
-            if !roots.iter().any(|r| {
-                world
-                    .multibody_joints
-                    .get(*r)
-                    .is_some_and(|(m, _)| m.root().rigid_body_handle() == root)
-            }) {
-                roots.push(h);
+            if !roots.iter().any(|(r, _)| *r == root) {
+                roots.push((root, h));
             }
         }
-        for h in &roots {
+        for (_, h) in &roots {
             if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
                 if config.joints == JointModel::LegMultibodies {
                     // rapier gives a free root's angular DoFs a default damping of
-                    // 0.1 N·m·s/rad on the link's absolute angular velocity; on a coxa that is
-                    // 40 % of the servo's back-EMF damping about the coxa axis. Remove it.
+                    // 0.1 N·m·s/rad on the link's absolute angular velocity (its linear DoFs
+                    // get none); on a coxa that is 40 % of the servo's back-EMF damping about
+                    // the coxa axis. Remove it.
                     for d in mb.damping_mut().iter_mut().take(6) {
                         *d = 0.0;
                     }
