@@ -525,12 +525,13 @@ fn check_termination(
 ///
 /// Reflection `k` is `H = I − 2 v vᵀ / (vᵀv)` with `v = a_k − α e_k` on rows `k..rows`,
 /// `α = −sign(a_kk) ‖a_k‖`; it maps column `k` to `α e_k` and every later column `c` (and `qf`)
-/// to `c − (2 vᵀc / vᵀv) v`. Each such product is a sum over rows that must be formed in row
-/// order (that fixes its rounding), so a column-at-a-time loop is a chain of dependent
+/// to `c − (2 vᵀc / vᵀv) v`. A column-at-a-time loop makes each product a chain of dependent
 /// additions, one column after another. Here one pass over the rows forms `vᵀv` and all the
-/// `vᵀc` together (independent chains, each still summed in row order), a second pass applies
-/// all the updates and forms `‖a_{k+1}‖²` of the updated next column on the way; the numbers
-/// are those of the column-at-a-time loop, bit for bit.
+/// `vᵀc` together, each as two interleaved partial sums (even and odd rows), so the chains
+/// are independent and half as long; a second pass applies all the updates and forms
+/// `‖a_{k+1}‖²` of the updated next column on the way. The rounding differs from a plain
+/// row-order sum (as LAPACK's, which SciPy uses, differs too); the QR is backward stable
+/// either way.
 fn householder_qr(a: &mut [f64], rows: usize, n: usize, qf: &mut [f64]) {
     // `‖a_k‖²` (rows `k..`), carried over from the update pass of reflection `k − 1`.
     let mut carried: Option<f64> = None;
@@ -589,8 +590,8 @@ const MAX_REFLECT_CHUNK: usize = 8;
 ///
 /// Returns `None` (and changes nothing) if `vᵀv` is 0 or not finite, else `vᵀv` and the
 /// squared norm of the first target below its first row after the update (the next column's
-/// `‖a_{k+1}‖²` when the first target is column `k + 1`). Every sum starts at `−0.0` and runs in
-/// row order, as [`dot`] does, so each result is bit-identical to a separate `dot`.
+/// `‖a_{k+1}‖²` when the first target is column `k + 1`). Every sum over rows `1..` is two
+/// partial sums, of the odd and of the even offsets, added at the end.
 #[inline(always)]
 fn reflect_chunk<'t, const C: usize>(
     col: &[f64],
@@ -604,31 +605,58 @@ fn reflect_chunk<'t, const C: usize>(
             .expect("householder_qr counts the targets it asks for")
     });
     let len = col.len();
-    let mut vv = v0 * v0 + -0.0;
-    let mut acc: [f64; C] = core::array::from_fn(|c| v0 * t[c][0] + -0.0);
-    for i in 1..len {
-        let vi = col[i];
-        vv += vi * vi;
+    // Rows in pairs, each sum in two lanes (even and odd offset): the chains are half as long
+    // and each pair of rows is one 2-wide vector operation.
+    let add2 = |a: [f64; 2], b: [f64; 2]| [a[0] + b[0], a[1] + b[1]];
+    let mul2 = |a: [f64; 2], b: [f64; 2]| [a[0] * b[0], a[1] * b[1]];
+    let mut vv = [v0 * v0, 0.0];
+    let mut acc: [[f64; 2]; C] = core::array::from_fn(|c| [v0 * t[c][0], 0.0]);
+    let pairs = (len - 1) / 2;
+    let (cv, tail) = col[1..].split_at(2 * pairs);
+    for (p, vi) in cv.chunks_exact(2).enumerate() {
+        let vi = [vi[0], vi[1]];
+        vv = add2(vv, mul2(vi, vi));
         for c in 0..C {
-            acc[c] += vi * t[c][i];
+            let tc = &t[c][1 + 2 * p..3 + 2 * p];
+            acc[c] = add2(acc[c], mul2(vi, [tc[0], tc[1]]));
         }
     }
-    let vtv = vtv.unwrap_or(vv);
+    let mut vvs = vv[0] + vv[1];
+    let mut accs: [f64; C] = core::array::from_fn(|c| acc[c][0] + acc[c][1]);
+    if let Some(&va) = tail.first() {
+        vvs += va * va;
+        for c in 0..C {
+            accs[c] += va * t[c][len - 1];
+        }
+    }
+    let vtv = vtv.unwrap_or(vvs);
     if vtv == 0.0 || !vtv.is_finite() {
         return None;
     }
     let scale = 2.0 / vtv;
-    let tau: [f64; C] = core::array::from_fn(|c| scale * acc[c]);
+    let tau: [f64; C] = core::array::from_fn(|c| scale * accs[c]);
     for c in 0..C {
         t[c][0] -= tau[c] * v0;
     }
-    let mut next_norm2 = -0.0;
-    for i in 1..len {
-        let vi = col[i];
+    let mut nn = [0.0f64; 2];
+    for (p, vi) in cv.chunks_exact(2).enumerate() {
+        let vi = [vi[0], vi[1]];
         for c in 0..C {
-            t[c][i] -= tau[c] * vi;
+            let tc = &mut t[c][1 + 2 * p..3 + 2 * p];
+            let x = [tc[0] - tau[c] * vi[0], tc[1] - tau[c] * vi[1]];
+            tc[0] = x[0];
+            tc[1] = x[1];
+            if c == 0 {
+                nn = add2(nn, mul2(x, x));
+            }
         }
-        next_norm2 += t[0][i] * t[0][i];
+    }
+    let mut next_norm2 = nn[0] + nn[1];
+    if let Some(&va) = tail.first() {
+        for c in 0..C {
+            t[c][len - 1] -= tau[c] * va;
+        }
+        next_norm2 += t[0][len - 1] * t[0][len - 1];
     }
     Some((vtv, next_norm2))
 }
@@ -979,17 +1007,22 @@ impl Work {
             return false;
         }
         let r = |i: usize, j: usize| self.aug[j * rows + i];
+        // The reciprocals of the diagonal, once: the bound below needs `R⁻¹` only to within a
+        // few ulps (its threshold is ten orders of magnitude away on the oracle fits), so
+        // products by them replace the n²/2 dependent divisions.
+        for i in 0..n {
+            self.tmp_n[i] = 1.0 / r(i, i);
+        }
         // R⁻¹ column by column into `w` (upper triangle), and both Frobenius norms.
         let (mut r_f2, mut inv_f2) = (0.0, 0.0);
         for j in 0..n {
-            let rjj = r(j, j);
-            self.w[j * n + j] = 1.0 / rjj;
+            self.w[j * n + j] = self.tmp_n[j];
             for i in (0..j).rev() {
                 let mut acc = 0.0;
                 for k in i + 1..=j {
                     acc += r(i, k) * self.w[j * n + k];
                 }
-                self.w[j * n + i] = -acc / r(i, i);
+                self.w[j * n + i] = -acc * self.tmp_n[i];
             }
             for i in 0..=j {
                 r_f2 += r(i, j) * r(i, j);
@@ -1085,18 +1118,24 @@ impl Work {
         const RTOL: f64 = 0.01;
         const MAX_ITER: usize = 10;
         let (m, n) = (self.m, self.n);
+        // Whether the back substitution has just shown the Gauss–Newton step to lie outside
+        // the region (the SVD would form the same step again, up to rounding).
+        let mut gauss_newton_outside = false;
         if !self.svd_ready {
             // A Gauss–Newton step inside the region (about a third of the solves on the
             // oracle fits) needs only the triangle, not its SVD.
-            if self.gauss_newton_by_back_substitution() && norm(&self.p_h) <= delta {
-                return Some(0.0);
+            if self.gauss_newton_by_back_substitution() {
+                if norm(&self.p_h) <= delta {
+                    return Some(0.0);
+                }
+                gauss_newton_outside = true;
             }
             if !self.singular_value_decomposition() {
                 return None;
             }
         }
         let full_rank = m >= n && self.s_min > EPS * m as f64 * self.s_max;
-        if full_rank {
+        if full_rank && !gauss_newton_outside {
             for k in 0..n {
                 self.tmp_n[k] = self.uf[k] / self.s[k];
             }
@@ -1306,11 +1345,11 @@ fn cl_scaling_vector(
     g_norm
 }
 
-/// `g = Jᵀ f`; returns whether `J` and `g` are finite.
+/// `g = Jᵀ f` for a finite `f`; returns whether `J` and `g` are finite.
 ///
 /// The `n` column products are formed in one pass over the rows, up to
-/// [`MAX_REFLECT_CHUNK`] at a time (independent chains, each summed in row order as [`dot`]
-/// does, so `g` is bit-identical to one `dot` per column).
+/// [`MAX_REFLECT_CHUNK`] at a time, each as two interleaved partial sums (even and odd rows)
+/// added at the end: independent chains that the processor overlaps.
 fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
     let m = f.len();
     let js = jac.as_slice();
@@ -1334,7 +1373,11 @@ fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
             _ => column_dots::<MAX_REFLECT_CHUNK>(cols, f, gs),
         }
     }
-    all_finite(js) && all_finite(g)
+    // `f` is finite (the solver keeps only finite residuals), so a NaN or infinite entry of
+    // `J` makes its column's product NaN or infinite (`±∞ · 0` is NaN, and no finite sum
+    // cancels an infinity): checking `g` checks `J`.
+    debug_assert!(all_finite(f));
+    all_finite(g)
 }
 
 /// `out_c = colsᵀ_c f` for the `C` column-major columns of `cols`, each of length `f.len()`.
@@ -1342,13 +1385,22 @@ fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
 fn column_dots<const C: usize>(cols: &[f64], f: &[f64], out: &mut [f64]) {
     let m = f.len();
     let cols: [&[f64]; C] = core::array::from_fn(|c| &cols[c * m..(c + 1) * m]);
-    let mut acc = [-0.0f64; C];
-    for (i, &fi) in f.iter().enumerate() {
+    // Two lanes per sum (rows of even and odd index), as in [`reflect_chunk`].
+    let mut acc = [[-0.0f64; 2]; C];
+    let pairs = m / 2;
+    for (p, fi) in f[..2 * pairs].chunks_exact(2).enumerate() {
         for c in 0..C {
-            acc[c] += cols[c][i] * fi;
+            let cc = &cols[c][2 * p..2 * p + 2];
+            acc[c][0] += cc[0] * fi[0];
+            acc[c][1] += cc[1] * fi[1];
         }
     }
-    out.copy_from_slice(&acc);
+    for c in 0..C {
+        out[c] = acc[c][0] + acc[c][1];
+        if m % 2 == 1 {
+            out[c] += cols[c][m - 1] * f[m - 1];
+        }
+    }
 }
 
 fn eval_jacobian<R: Residuals>(
