@@ -1007,9 +1007,10 @@ impl Work {
             return false;
         }
         let r = |i: usize, j: usize| self.aug[j * rows + i];
-        // The reciprocals of the diagonal, once: the bound below needs `R⁻¹` only to within a
-        // few ulps (its threshold is ten orders of magnitude away on the oracle fits), so
-        // products by them replace the n²/2 dependent divisions.
+        // The reciprocals of the diagonal, once: products by them replace the dependent
+        // divisions of `R⁻¹` and of the step. The bound needs `R⁻¹` only to within a few ulps
+        // (its threshold is ten orders of magnitude away on the oracle fits), and the step
+        // moves by an ulp or so.
         for i in 0..n {
             self.tmp_n[i] = 1.0 / r(i, i);
         }
@@ -1038,7 +1039,7 @@ impl Work {
             for k in i + 1..n {
                 acc += r(i, k) * self.p_h[k];
             }
-            self.p_h[i] = -acc / r(i, i);
+            self.p_h[i] = -acc * self.tmp_n[i];
         }
         all_finite(&self.p_h)
     }
