@@ -590,8 +590,9 @@ const MAX_REFLECT_CHUNK: usize = 8;
 ///
 /// Returns `None` (and changes nothing) if `vᵀv` is 0 or not finite, else `vᵀv` and the
 /// squared norm of the first target below its first row after the update (the next column's
-/// `‖a_{k+1}‖²` when the first target is column `k + 1`). Every sum over rows `1..` is two
-/// partial sums, of the odd and of the even offsets, added at the end.
+/// `‖a_{k+1}‖²` when the first target is column `k + 1`). Every sum is two partial sums:
+/// one seeded with row 0 (which uses `v0`) that takes rows 1, 3, 5, …, the other rows 2, 4, …;
+/// they are added, then the last row if the rows after row 0 are odd in number.
 #[inline(always)]
 fn reflect_chunk<'t, const C: usize>(
     col: &[f64],
@@ -1008,9 +1009,10 @@ impl Work {
         }
         let r = |i: usize, j: usize| self.aug[j * rows + i];
         // The reciprocals of the diagonal, once: products by them replace the dependent
-        // divisions of `R⁻¹` and of the step. The bound needs `R⁻¹` only to within a few ulps
-        // (its threshold is ten orders of magnitude away on the oracle fits), and the step
-        // moves by an ulp or so.
+        // divisions of `R⁻¹` and of the step. That perturbs each diagonal entry by about an
+        // ulp, so the step changes by about κ ulps (a backward error of the same size as the
+        // solve's own); the bound needs `R⁻¹` only roughly (on trf_case0's resistance fit
+        // κ_F ≤ 3.7e4 against the threshold 1/(ε m) ≈ 1.3e14).
         for i in 0..n {
             self.tmp_n[i] = 1.0 / r(i, i);
         }
@@ -1386,7 +1388,8 @@ fn compute_grad(jac: &DMatrix<f64>, f: &[f64], g: &mut [f64]) -> bool {
 fn column_dots<const C: usize>(cols: &[f64], f: &[f64], out: &mut [f64]) {
     let m = f.len();
     let cols: [&[f64]; C] = core::array::from_fn(|c| &cols[c * m..(c + 1) * m]);
-    // Two lanes per sum (rows of even and odd index), as in [`reflect_chunk`].
+    // Two lanes per sum (rows of even and of odd index), added at the end, then the last row
+    // if `m` is odd.
     let mut acc = [[-0.0f64; 2]; C];
     let pairs = m / 2;
     for (p, fi) in f[..2 * pairs].chunks_exact(2).enumerate() {

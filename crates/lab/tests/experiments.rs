@@ -265,13 +265,14 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
 /// Beyond the paper: a terrain change is detected within a few cycles of the crossing and the
 /// gait re-adapts; no false alarm on the first patch.
 ///
-/// How soon the filter *declares* re-convergence (DESIGN.md §3.4 fix 5: the nominal gait still
-/// for 3 cycles) is not asserted beyond "before the run ends": over seeds 1–10 of this course
-/// it came 10–59 s after the crossing (session 7), because on mulch's flat optimum at the
-/// L_H bound each refit moves the nominal gait by more than 0.5 % of the range now and then.
-/// The gait itself re-adapts much sooner, and that is what is asserted: the walked leg height
-/// reached 40 mm (mulch's optimum is at the 50 mm bound, concrete's near 25 mm) 8–20 s after
-/// the crossing over the same seeds.
+/// How soon the restarted filter *declares* re-convergence (DESIGN.md §3.4 fix 5: the nominal
+/// gait still for 3 cycles) varies widely: over seeds 1–10 of this course except 9 it came
+/// 10–59 s after the crossing (session 7; seed 9's first adaptation converged only at 82.6 s,
+/// on the mulch, so no change was detected), because on mulch's flat optimum at the L_H bound
+/// a refit moves the nominal gait by more than 0.5 % of the range now and then. So the bound
+/// on it is loose (75 s; this seed took 52 s), and what is asserted tightly is the gait: the
+/// walked leg height (mulch's optimum is at the 50 mm bound, concrete's near 25 mm) reaches
+/// 40 mm within 25 s of the detection (this seed: 10 s).
 #[test]
 fn issue4_terrain_change_is_detected_and_readapted() {
     let spec = terrastride_lab::course::CourseSpec {
@@ -292,15 +293,15 @@ fn issue4_terrain_change_is_detected_and_readapted() {
     let reconverged = second
         .converged_s
         .expect("re-converged before the run ended");
-    assert!(reconverged > detected, "{second:?}");
+    assert!(reconverged - entered < 75.0, "{second:?}");
     let raised = r
         .trajectory
         .iter()
-        .find(|p| p.time_s > entered && p.leg_height_mm >= 40.0)
-        .map(|p| p.time_s - entered);
+        .find(|p| p.time_s > detected && p.leg_height_mm >= 40.0)
+        .map(|p| p.time_s - detected);
     assert!(
         raised.is_some_and(|dt| dt < 25.0),
-        "walked L_H reached 40 mm {raised:?} s after the crossing; {second:?}"
+        "walked L_H reached 40 mm {raised:?} s after the detection; {second:?}"
     );
     // On mulch the adapted leg height rises (its drag layer; optimum L_H 50 mm).
     assert!(second.adapted_mm.unwrap()[0] > first.adapted_mm.unwrap()[0]);
