@@ -860,7 +860,8 @@ struct Work {
     ag_h: Vec<f64>,
     x_on_bound: Vec<f64>,
     hits: Vec<i8>,
-    /// Scratch of length `n` for the secular iteration.
+    /// Scratch of length `n`: the diagonal's reciprocals in the Gauss–Newton back
+    /// substitution, the Jacobi SVD's column norms, the coefficients of `p̂ = −V (…)`.
     tmp_n: Vec<f64>,
     /// Scratch of length `n` for the Householder vectors of the SVD's preconditioning.
     hv: Vec<f64>,
