@@ -385,7 +385,7 @@ pub fn variable_projection_start(
         for (i, &p) in data.row(j).iter().enumerate() {
             let ln_p = p.ln();
             for (g, &e) in exps.iter().enumerate() {
-                let v = (e * ln_p).exp();
+                let v = crate::exp::exp(e * ln_p);
                 xr[i * grid + g] = v;
                 wxr[i * grid + g] = weight[r] * v;
             }

@@ -19,8 +19,13 @@
 //!
 //! `P_i` must be positive (gait parameters are lengths); for `P_i ≤ 0` the value is NaN, which
 //! callers treat as "no prediction".
+//!
+//! Powers are `exp(a ln P)` with the core's own [`crate::exp`] (the batch methods through
+//! [`crate::exp::exp_scaled`], a vectorised pass over the rows); the complex-step forms use
+//! num-complex's `exp` and `ln`.
 
 use crate::complex_step;
+use crate::exp::{exp, exp_scaled};
 #[allow(unused_imports)] // needed without `std`, where float methods come from libm
 use crate::math::Float;
 use alloc::vec::Vec;
@@ -139,7 +144,7 @@ impl PowerLawModel {
         let n = self.n_gait;
         let mut s = theta[2 * n];
         for i in 0..n {
-            s += theta[2 * i] * (theta[2 * i + 1] * ln_p[i]).exp();
+            s += theta[2 * i] * exp(theta[2 * i + 1] * ln_p[i]);
         }
         match self.form {
             ModelForm::Direct => s,
@@ -170,7 +175,7 @@ impl PowerLawModel {
         let mut s = theta[2 * n];
         for i in 0..n {
             let ln_p = ln_p[i];
-            let pw = (theta[2 * i + 1] * ln_p).exp();
+            let pw = exp(theta[2 * i + 1] * ln_p);
             out[2 * i] = pw;
             out[2 * i + 1] = theta[2 * i] * pw * ln_p;
             s += theta[2 * i] * pw;
@@ -226,10 +231,9 @@ impl PowerLawModel {
             let (coef, expo) = (theta[2 * i], theta[2 * i + 1]);
             let lp = &ln_p[i * m..(i + 1) * m];
             let p = &mut pw[i * m..(i + 1) * m];
-            for ((pj, &lj), sj) in p.iter_mut().zip(lp).zip(inner.iter_mut()) {
-                let e = (expo * lj).exp();
-                *pj = e;
-                *sj += coef * e;
+            exp_scaled(expo, lp, p);
+            for (sj, &pj) in inner.iter_mut().zip(p.iter()) {
+                *sj += coef * pj;
             }
         }
         match self.form {
@@ -310,11 +314,7 @@ impl PowerLawModel {
 /// `x^e` for `x > 0`, NaN otherwise (gait parameters are positive lengths).
 #[inline]
 fn power(x: f64, e: f64) -> f64 {
-    if x > 0.0 {
-        (e * x.ln()).exp()
-    } else {
-        f64::NAN
-    }
+    if x > 0.0 { exp(e * x.ln()) } else { f64::NAN }
 }
 
 #[cfg(test)]

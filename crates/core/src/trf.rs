@@ -828,8 +828,6 @@ fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
 struct Work {
     m: usize,
     n: usize,
-    /// `Ĵ = J D`, column-major `m × n`.
-    jh: Vec<f64>,
     /// Augmented matrix `[Ĵ; C^½]`, column-major `(m+n) × n`, then its QR.
     aug: Vec<f64>,
     /// `Qᵀ [r; 0]`.
@@ -865,9 +863,9 @@ struct Work {
     tmp_n: Vec<f64>,
     /// Scratch of length `n` for the Householder vectors of the SVD's preconditioning.
     hv: Vec<f64>,
-    /// Scratch of length `m` for `Ĵ s`.
-    tmp_m: Vec<f64>,
-    tmp_m2: Vec<f64>,
+    /// Scratch of length `n` for `R s` and `R s₀` (the quadratic model).
+    rs: Vec<f64>,
+    rs0: Vec<f64>,
 }
 
 impl Work {
@@ -876,7 +874,6 @@ impl Work {
         Self {
             m,
             n,
-            jh: vec![0.0; m * n],
             aug: vec![0.0; rows * n],
             qf: vec![0.0; rows],
             w: vec![0.0; n * n],
@@ -900,38 +897,33 @@ impl Work {
             hits: vec![0; n],
             tmp_n: vec![0.0; n],
             hv: vec![0.0; n],
-            tmp_m: vec![0.0; m],
-            tmp_m2: vec![0.0; m],
+            rs: vec![0.0; n],
+            rs0: vec![0.0; n],
         }
     }
 
-    /// `out = Ĵ s`.
-    fn jh_mul(jh: &[f64], m: usize, s: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
-        for (j, &sj) in s.iter().enumerate() {
-            if sj != 0.0 {
-                for (o, &a) in out.iter_mut().zip(&jh[j * m..(j + 1) * m]) {
-                    *o += a * sj;
-                }
+    /// `out = R s` for the triangle `R` of the last [`Work::factorize`].
+    fn r_mul(aug: &[f64], rows: usize, n: usize, s: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate().take(n) {
+            let mut acc = 0.0;
+            for j in i..n {
+                acc += aug[j * rows + i] * s[j];
             }
+            *o = acc;
         }
     }
 
-    /// SciPy's `evaluate_quadratic`: `½ sᵀ(ĴᵀĴ + diag_h)s + ĝᵀs`.
+    /// SciPy's `evaluate_quadratic`: `½ sᵀ(ĴᵀĴ + diag_h)s + ĝᵀs`, as `½ ‖R s‖² + ĝᵀs`
+    /// (`RᵀR = ĴᵀĴ + diag_h`, since `R` is the triangle of `[Ĵ; diag_h^½]`): an `n × n`
+    /// triangular product instead of an `m × n` one.
     fn evaluate_quadratic(&mut self, which: Step) -> f64 {
         let s = match which {
             Step::P => &self.p_h,
             Step::R => &self.r_h,
             Step::Ag => &self.ag_h,
         };
-        Self::jh_mul(&self.jh, self.m, s, &mut self.tmp_m);
-        let mut q = dot(&self.tmp_m, &self.tmp_m);
-        q += s
-            .iter()
-            .zip(&self.diag_h)
-            .map(|(si, di)| si * di * si)
-            .sum::<f64>();
-        0.5 * q + dot(s, &self.g_h)
+        Self::r_mul(&self.aug, self.m + self.n, self.n, s, &mut self.rs);
+        0.5 * dot(&self.rs, &self.rs) + dot(s, &self.g_h)
     }
 
     fn step_h(&self, which: Step) -> &[f64] {
@@ -943,38 +935,30 @@ impl Work {
     }
 
     /// SciPy's `build_quadratic_1d` for the line `s0 + t s` (`s0 = p_h` if `with_s0`):
-    /// coefficients `(a, b, c)` of `a t² + b t + c`.
+    /// coefficients `(a, b, c)` of `a t² + b t + c`, with the products by `ĴᵀĴ + diag_h`
+    /// formed through `R` as in [`Work::evaluate_quadratic`].
     fn build_quadratic_1d(&mut self, which: Step, with_s0: bool) -> (f64, f64, f64) {
-        let m = self.m;
+        let (rows, n) = (self.m + self.n, self.n);
         let s = match which {
             Step::P => &self.p_h,
             Step::R => &self.r_h,
             Step::Ag => &self.ag_h,
         };
-        Self::jh_mul(&self.jh, m, s, &mut self.tmp_m);
-        let mut a = dot(&self.tmp_m, &self.tmp_m);
-        a += s
-            .iter()
-            .zip(&self.diag_h)
-            .map(|(si, di)| si * di * si)
-            .sum::<f64>();
-        a *= 0.5;
+        Self::r_mul(&self.aug, rows, n, s, &mut self.rs);
+        let a = 0.5 * dot(&self.rs, &self.rs);
         let mut b = dot(&self.g_h, s);
         let mut c = 0.0;
         if with_s0 {
             let s0 = &self.p_h;
-            Self::jh_mul(&self.jh, m, s0, &mut self.tmp_m2);
-            b += dot(&self.tmp_m2, &self.tmp_m);
-            c = 0.5 * dot(&self.tmp_m2, &self.tmp_m2) + dot(&self.g_h, s0);
-            for ((&s0i, &si), &di) in s0.iter().zip(s).zip(&self.diag_h) {
-                b += s0i * di * si;
-                c += 0.5 * s0i * di * s0i;
-            }
+            Self::r_mul(&self.aug, rows, n, s0, &mut self.rs0);
+            b += dot(&self.rs0, &self.rs);
+            c = 0.5 * dot(&self.rs0, &self.rs0) + dot(&self.g_h, s0);
         }
         (a, b, c)
     }
 
-    /// Build `Ĵ` and the QR of `[Ĵ; C^½]`; the SVD of its triangle is formed only when a
+    /// The QR of `[Ĵ; C^½]` (`Ĵ = J D` written straight into `aug`; the quadratic model needs
+    /// only the triangle, so `Ĵ` is not kept); the SVD of the triangle is formed only when a
     /// step needs it ([`Work::solve_lsq_trust_region`]).
     fn factorize(&mut self, jac: &DMatrix<f64>, f: &[f64]) {
         let (m, n) = (self.m, self.n);
@@ -983,12 +967,10 @@ impl Work {
         for j in 0..n {
             let dj = self.d[j];
             let src = &js[j * m..(j + 1) * m];
-            let dst = &mut self.jh[j * m..(j + 1) * m];
-            for (o, &a) in dst.iter_mut().zip(src) {
+            let col = &mut self.aug[j * rows..(j + 1) * rows];
+            for (o, &a) in col[..m].iter_mut().zip(src) {
                 *o = a * dj;
             }
-            let col = &mut self.aug[j * rows..(j + 1) * rows];
-            col[..m].copy_from_slice(dst);
             col[m..].fill(0.0);
             col[m + j] = sqrt(self.diag_h[j]);
         }
@@ -1672,6 +1654,73 @@ mod tests {
             r[j * n + j] += scale * s * rng.random_range(0.5..1.0).copysign(r[j * n + j]);
         }
         r
+    }
+
+    /// The quadratic model through the QR triangle (`½‖R s‖² + ĝᵀs`, and the 1-D coefficients)
+    /// equals SciPy's formula on `Ĵ = J D` and `diag_h` (`½ sᵀ(ĴᵀĴ + diag_h)s + ĝᵀs`), to
+    /// rounding, for random Jacobians with column scales over six decades, `m` below, at and
+    /// above `n`, and some `diag_h` entries zero (variables away from their bounds).
+    #[test]
+    fn quadratic_model_through_the_triangle_equals_scipys_formula_on_j_hat() {
+        let mut rng = SmallRng::seed_from_u64(11);
+        for (m, n) in [(30, 5), (3, 5), (5, 5), (12, 3), (40, 8), (1, 1)] {
+            for _ in 0..20 {
+                let col_scale: Vec<f64> = (0..n)
+                    .map(|_| 10f64.powf(rng.random_range(-3.0..3.0)))
+                    .collect();
+                let jac = DMatrix::from_fn(m, n, |_, j| col_scale[j] * rng.random_range(-1.0..1.0));
+                let f: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let mut w = Work::new(m, n);
+                for j in 0..n {
+                    w.d[j] = rng.random_range(0.1..2.0);
+                    w.diag_h[j] = if rng.random_bool(0.3) {
+                        0.0
+                    } else {
+                        rng.random_range(0.0..3.0)
+                    };
+                    w.g_h[j] = rng.random_range(-1.0..1.0);
+                }
+                w.factorize(&jac, &f);
+                let s: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let s0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                // SciPy's forms, straight from Ĵ.
+                let (d, diag_h, g_h) = (w.d.clone(), w.diag_h.clone(), w.g_h.clone());
+                let jh_times = |v: &[f64]| -> Vec<f64> {
+                    (0..m)
+                        .map(|i| (0..n).map(|j| jac[(i, j)] * d[j] * v[j]).sum())
+                        .collect()
+                };
+                let (js, js0) = (jh_times(&s), jh_times(&s0));
+                let sds =
+                    |a: &[f64], b: &[f64]| -> f64 { (0..n).map(|j| a[j] * diag_h[j] * b[j]).sum() };
+                let q = 0.5 * (dot(&js, &js) + sds(&s, &s)) + dot(&s, &g_h);
+                let a = 0.5 * (dot(&js, &js) + sds(&s, &s));
+                let b = dot(&g_h, &s) + dot(&js0, &js) + sds(&s0, &s);
+                let c = 0.5 * (dot(&js0, &js0) + sds(&s0, &s0)) + dot(&g_h, &s0);
+                // Ours.
+                w.r_h.copy_from_slice(&s);
+                w.p_h.copy_from_slice(&s0);
+                let q_ours = w.evaluate_quadratic(Step::R);
+                let (a_ours, b_ours, c_ours) = w.build_quadratic_1d(Step::R, true);
+                let (a1, b1, c1) = w.build_quadratic_1d(Step::R, false);
+                // The scale of the terms, for a relative tolerance that survives cancellation.
+                let size = dot(&js, &js) + dot(&js0, &js0) + sds(&s, &s) + sds(&s0, &s0) + 1.0;
+                for (what, ours, want) in [
+                    ("value", q_ours, q),
+                    ("a", a_ours, a),
+                    ("b", b_ours, b),
+                    ("c", c_ours, c),
+                    ("a without s0", a1, a),
+                    ("b without s0", b1, dot(&g_h, &s)),
+                    ("c without s0", c1, 0.0),
+                ] {
+                    assert!(
+                        (ours - want).abs() <= 1e-12 * size,
+                        "m {m} n {n} {what}: {ours:e} against {want:e}"
+                    );
+                }
+            }
+        }
     }
 
     /// `w = U Σ` has orthogonal columns to the Jacobi tolerance (a few ulps of slack).
