@@ -11,6 +11,7 @@ use terrastride_core::dual_ekf::{
     CycleObservation, DualEkf, DualEkfConfig, Measurement, Objective,
 };
 use terrastride_core::ekf::kalman_update;
+use terrastride_core::exp::exp_scaled;
 use terrastride_core::fit::{FitData, fit_multistart, fit_trf};
 use terrastride_core::gait_opt::{GaitSolveOptions, ObjectiveTerm, solve_gait, solve_gait_local};
 use terrastride_core::model::{ModelForm, PowerLawModel};
@@ -121,6 +122,26 @@ fn benches(c: &mut Criterion) {
                 )
                 .unwrap(),
             )
+        })
+    });
+
+    // The powers of one residual evaluation of the resistance fit, 60 of them (`P^a` for the
+    // 30 rows' L_H and S_L), by the platform's `exp` one call at a time and by the core's
+    // vectorised `exp_scaled` (module `exp`).
+    let ln_p: Vec<f64> = res.p_mm.iter().map(|v| v.ln()).collect();
+    let mut powers = vec![0.0; ln_p.len()];
+    c.bench_function("powers_60_platform_exp", |b| {
+        b.iter(|| {
+            for (o, &l) in powers.iter_mut().zip(black_box(&ln_p)) {
+                *o = (1.3 * l).exp();
+            }
+            black_box(&powers);
+        })
+    });
+    c.bench_function("powers_60_core_exp_scaled", |b| {
+        b.iter(|| {
+            exp_scaled(1.3, black_box(&ln_p), &mut powers);
+            black_box(&powers);
         })
     });
 

@@ -252,9 +252,12 @@ pub fn exp(x: f64) -> f64 {
 /// `out_j = e^(a·x_j)` for each `j` (the powers `P^a` from `ln P`), with exactly the bits of
 /// `exp(a * x_j)`. The table path runs over the whole slice without a branch, so it
 /// vectorises; elements outside its range are redone by the platform's `exp` in a second pass,
-/// which runs only if there are any. `out` must be as long as `xs`.
+/// which runs only if there are any.
+///
+/// # Panics
+/// If `out` and `xs` differ in length (a caller's bug, not data).
 pub fn exp_scaled(a: f64, xs: &[f64], out: &mut [f64]) {
-    debug_assert_eq!(xs.len(), out.len(), "exp_scaled: one output per argument");
+    assert_eq!(xs.len(), out.len(), "exp_scaled: one output per argument");
     let mut outside = false;
     for (o, &x) in out.iter_mut().zip(xs) {
         let ax = a * x;
