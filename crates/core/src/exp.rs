@@ -26,14 +26,16 @@
 //! with `T_j` the f64 nearest `2^(j/N)` and `τ_j = (2^(j/N) − T_j)/T_j` its relative tail
 //! (both correctly rounded, computed by `tools/exp_table.py` in 60-digit decimal arithmetic;
 //! a test checks `(T_j (1 + τ_j))^128 = 2^j` in double-double arithmetic). The truncated
-//! series errs by `r⁶/720 < 5.4e-19`, far below an ulp. `k` comes from the "shift" trick
+//! series errs by `r⁶/720 < 5.5e-19`, far below an ulp. `k` comes from the "shift" trick
 //! (`x N/ln 2 + 1.5·2⁵²` rounds to an integer in the low mantissa bits); `ln 2 / N` is split
 //! Cody–Waite style into a 36-bit head, whose product with `|k| < 2¹⁷` is exact, and a tail.
 //! `2^e` is added to `T_j`'s exponent field. The result is `s + s·q` with `s = 2^e T_j` and
 //! `q` the bracket less one (`|q| < 0.0028`): the roundings inside `q` and `s·q` are about
-//! 2⁻⁶¹ of `s`, so the error is the final addition's half ulp plus under a hundredth of an ulp.
-//! Measured: 10⁷ random arguments in `[−720, 720]` and `[−10, 10]`, every one within 1 ulp of
-//! glibc's `exp` and 0.11 % not equal to it; the tests check 3·10⁵ of them.
+//! 2⁻⁶¹ of `s`, so the error is the final addition's half ulp plus a few hundredths of an ulp
+//! (below `x ≈ −702` the product `s·q` is subnormal, which adds up to 2⁻⁷ ulp: 0.513 ulp at
+//! `x = −703.58…`, a reviewer's mpmath check). Measured: 10⁷ random arguments in
+//! `[−720, 720]` and `[−10, 10]`, every one within 1 ulp of glibc's `exp` and 0.11 % not
+//! equal to it; the tests check 3·10⁵ (in those two ranges and in `[−10⁻³, 10⁻³]`).
 //!
 //! Arguments outside `[−704, 704]` (results below about 1e−306 or above 1e305, subnormals,
 //! overflow to ∞), NaN and ±∞ go to the platform's `exp`, where IEEE's special cases live;
@@ -54,7 +56,7 @@
 //! assert!(pw[2] > 0.0 && pw[2] < f64::MIN_POSITIVE);
 //! ```
 
-#[allow(unused_imports)] // needed without `std`, where float methods come from libm
+// The platform's `exp` (`std`'s, or `libm`'s without `std`) through num-traits.
 use crate::math::Float;
 
 /// `|x|` up to which the table path is used (see the module doc).
@@ -344,7 +346,8 @@ mod tests {
                 differ += usize::from(ours != platform);
             }
         }
-        // glibc's exp is itself within about 0.5 ulp: the two agree on nearly every argument.
+        // glibc's exp is itself within about 0.5 ulp: the two agree on nearly every argument
+        // (a platform with a less accurate exp could fail this count, not the 1-ulp bound).
         assert!(
             differ * 100 < total,
             "{differ} of {total} differ from the platform's exp"
@@ -401,10 +404,14 @@ mod tests {
             exp_scaled(a, &xs, &mut out);
             for (x, o) in xs.iter().zip(&out) {
                 let want = exp(a * x);
-                assert!(
-                    o.to_bits() == want.to_bits(),
-                    "a {a}, x {x}: {o:e} against {want:e}"
-                );
+                // A NaN's sign and payload are unspecified in Rust (constant folding and the
+                // hardware may differ), so NaN is compared as NaN, everything else bit for bit.
+                let same = if want.is_nan() {
+                    o.is_nan()
+                } else {
+                    o.to_bits() == want.to_bits()
+                };
+                assert!(same, "a {a}, x {x}: {o:e} against {want:e}");
             }
         }
     }

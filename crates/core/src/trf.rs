@@ -916,6 +916,13 @@ impl Work {
     /// SciPy's `evaluate_quadratic`: `½ sᵀ(ĴᵀĴ + diag_h)s + ĝᵀs`, as `½ ‖R s‖² + ĝᵀs`
     /// (`RᵀR = ĴᵀĴ + diag_h`, since `R` is the triangle of `[Ĵ; diag_h^½]`): an `n × n`
     /// triangular product instead of an `m × n` one.
+    ///
+    /// The identity needs the QR complete. [`householder_qr`] skips a reflection whose `vᵀv`
+    /// is zero or not finite (a column with entries beyond about 1e154, whose squares
+    /// overflow, or below about 1e−162, whose squares underflow); the part of that column left
+    /// below the diagonal is then missing from `R`, here and in the step formed from the same
+    /// `R` alike. SciPy's form would count it, if its own sums did not overflow too. Power-law
+    /// Jacobians never come near either scale.
     fn evaluate_quadratic(&mut self, which: Step) -> f64 {
         let s = match which {
             Step::P => &self.p_h,
