@@ -13,7 +13,7 @@
 //! | [`phase`] | §3.1 | time-invariant gait phase, from the CPG or recovered from a joint wave |
 //! | [`binner`] | §3.1–3.2 | per leg / joint / section running statistics, characteristics per cycle |
 //! | [`model`] | §3.3, Eq. 1 | power-law terrain models, values and complex-step Jacobians |
-//! | [`exp`] | — | the models' exponential: table-driven, the same bits on every platform |
+//! | [`exp`] | — | the models' exponential: table-driven, vectorised, platform-independent |
 //! | [`trf`] | §3.3 | bounded nonlinear least squares, trust-region-reflective |
 //! | [`ekf`] | §3.3 | Cholesky-based EKF measurement update |
 //! | [`dual_ekf`] | §3.3, Fig. 4 | model-parameter EKFs ⇄ gait-parameter EKF |

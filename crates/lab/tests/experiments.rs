@@ -270,9 +270,9 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
 /// 10–59 s after the crossing (session 7; seed 9's first adaptation converged only at 82.6 s,
 /// on the mulch, so no change was detected), because on mulch's flat optimum at the L_H bound
 /// a refit moves the nominal gait by more than 0.5 % of the range now and then. So the bound
-/// on it is loose (75 s; this seed took 52 s), and what is asserted tightly is the gait: the
-/// walked leg height (mulch's optimum is at the 50 mm bound, concrete's near 25 mm) reaches
-/// 40 mm within 25 s of the detection (this seed: 10 s).
+/// on it is loose (75 s; this seed took 52 s in session 7), and what is asserted tightly is
+/// the gait: the walked leg height (mulch's optimum is at the 50 mm bound, concrete's near
+/// 25 mm) reaches 40 mm within 25 s of the detection (this seed, session 7: 10 s).
 #[test]
 fn issue4_terrain_change_is_detected_and_readapted() {
     let spec = terrastride_lab::course::CourseSpec {
