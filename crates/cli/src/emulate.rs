@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use terrastride_dxl::emulator::{Emulator, EmulatorConfig, EmulatorStats, ServoFaults};
-use terrastride_sim::bus_backend::{SimBusHandle, SimServoBackend, SimSnapshot};
+use terrastride_lab::emulated::{SimBusHandle, SimServoBackend, SimSnapshot};
 
 /// One `--silent` servo: for good, or for `seconds` from the start.
 #[derive(Clone, Copy, Debug, PartialEq)]

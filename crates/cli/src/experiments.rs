@@ -240,8 +240,8 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         1000,
         "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
     );
-    let mut none = terrastride_lab::adapt::NoObserver;
-    let observer: &mut dyn terrastride_lab::adapt::TrialObserver = match recorder.as_mut() {
+    let mut none = terrastride_lab::trial::NoObserver;
+    let observer: &mut dyn terrastride_lab::trial::TrialObserver = match recorder.as_mut() {
         Some(r) => r,
         None => &mut none,
     };
@@ -414,6 +414,7 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
     );
     let header = LogHeader {
         sweep: Some(spec.clone()),
+        terrain_class: Some(terrastride_lab::experiments::TerrainClass::of(&terrain)),
         ..LogHeader::new("characterise", &terrain.name, args.seed)
     };
     let report = match args.streams.open(&header, &RobotDescription::phantomx())? {
@@ -437,7 +438,10 @@ fn print_characterise(out: &mut impl Write, r: &CharacteriseReport) -> std::io::
     writeln!(
         out,
         "characterise {} ({} terrain), seed {}, {} cycles per trial",
-        r.terrain, r.class, r.seed, r.spec.cycles
+        r.terrain,
+        r.class.name(),
+        r.seed,
+        r.spec.cycles
     )?;
     writeln!(
         out,

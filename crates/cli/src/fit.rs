@@ -5,7 +5,7 @@
 //! ```text
 //! {
 //!   "x0": [5 numbers],            optional start θ (default [0.01, 1, 0.01, 1, 0])
-//!   "lb": [..], "ub": [..],       optional θ bounds (default DESIGN.md §3.3)
+//!   "lb": [..], "ub": [..],       optional θ bounds (the models' own, the only ones supported)
 //!   "gait_parameters": ["LH", "SL"],   optional: the row columns, in order (mm)
 //!   "characteristics": {
 //!     "<name>": { "inverse_model": bool, "LH": [mm…], "SL": [mm…], "y": [values…],
@@ -15,21 +15,75 @@
 //!                       "x0": [mm…], "lb": [mm…], "ub": [mm…] }   optional
 //! }
 //! ```
-//! Other fields (SciPy's answers, the true θ, …) are ignored.
+//! Other fields (SciPy's answers, the true θ, …) are ignored. The gait bounds default to the
+//! paper's robot's ([`GaitBounds::PAPER`]).
+
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use serde::Serialize;
-use serde_json::{Map, Value};
-use std::path::PathBuf;
+use indexmap::IndexMap;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 use terrastride_core::fit::{FitData, fit_multistart, fit_trf};
 use terrastride_core::gait_opt::{GaitSolveOptions, ObjectiveTerm, solve_gait, solve_gait_local};
 use terrastride_core::model::{ModelForm, PowerLawModel};
 use terrastride_core::trf::{TrfOptions, TrfResult};
+use terrastride_gait::cpg::GaitBounds;
 
-/// Paper §4.3 bounds on leg height and stride length, mm, used when the file gives none.
-const PAPER_GAIT_LOWER_MM: [f64; 2] = [20.0, 20.0];
-const PAPER_GAIT_UPPER_MM: [f64; 2] = [50.0, 500.0];
+/// The input file (see the module docs).
+#[derive(Deserialize)]
+struct FitInput {
+    /// Start θ of every fit.
+    x0: Option<Vec<f64>>,
+    /// θ bounds (only the models' own are supported).
+    lb: Option<Vec<f64>>,
+    /// θ bounds (only the models' own are supported).
+    ub: Option<Vec<f64>>,
+    /// Names of the gait-parameter columns, in order (default `LH`, `SL`).
+    gait_parameters: Option<Vec<String>>,
+    /// Per characteristic, in file order.
+    characteristics: Option<IndexMap<String, CharacteristicInput>>,
+    /// The weighted gait problem to solve with the fitted models.
+    gait_canonical: Option<CanonicalInput>,
+}
+
+/// One characteristic's data.
+#[derive(Deserialize)]
+struct CharacteristicInput {
+    /// Fit `1/(…)` (slippage).
+    #[serde(default)]
+    inverse_model: bool,
+    /// The measured values.
+    y: Option<Vec<f64>>,
+    /// Per-row standard deviations.
+    sigma: Option<Vec<f64>>,
+    /// The gait-parameter columns by name (mm), and any other field (ignored).
+    #[serde(flatten)]
+    columns: IndexMap<String, Value>,
+}
+
+/// The weighted gait problem `min Σ w_k C_k(P)`.
+#[derive(Deserialize)]
+struct CanonicalInput {
+    /// One weight per characteristic, in file order.
+    weights: Option<Vec<f64>>,
+    /// Start of the local solve, mm.
+    x0: Option<Vec<f64>>,
+    /// Lower gait bounds, mm.
+    lb: Option<Vec<f64>>,
+    /// Upper gait bounds, mm.
+    ub: Option<Vec<f64>>,
+}
+
+/// The paper's gait bounds in mm, `(lower, upper)`, for L_H and S_L.
+fn paper_bounds_mm() -> ([f64; 2], [f64; 2]) {
+    let b = GaitBounds::PAPER;
+    (
+        [b.leg_height_m[0] * 1e3, b.stride_m[0] * 1e3],
+        [b.leg_height_m[1] * 1e3, b.stride_m[1] * 1e3],
+    )
+}
 
 #[derive(Args, Debug)]
 #[command(
@@ -84,7 +138,7 @@ struct GaitSolution {
 #[derive(Serialize)]
 struct FitReport {
     input: String,
-    characteristics: Map<String, Value>,
+    characteristics: IndexMap<String, CharacteristicFit>,
     #[serde(skip_serializing_if = "Option::is_none")]
     gait_canonical: Option<GaitSolution>,
 }
@@ -110,8 +164,8 @@ fn numbers(v: &Value, path: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-fn field<'a>(obj: &'a Map<String, Value>, key: &str, path: &str) -> Result<&'a Value> {
-    obj.get(key)
+fn required<'a, T>(v: &'a Option<T>, key: &str, path: &str) -> Result<&'a T> {
+    v.as_ref()
         .with_context(|| format!("{path}: missing field \"{key}\""))
 }
 
@@ -119,50 +173,33 @@ pub fn run(args: &FitArgs) -> Result<()> {
     let path = args.input.display().to_string();
     let text =
         std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {path}"))?;
-    let root: Value =
-        serde_json::from_str(&text).with_context(|| format!("{path}: not valid JSON"))?;
-    let root = root
-        .as_object()
-        .with_context(|| format!("{path}: the top level must be a JSON object"))?;
-    let gait_names: Vec<String> = match root.get("gait_parameters") {
-        None => vec!["LH".into(), "SL".into()],
-        Some(v) => v
-            .as_array()
-            .and_then(|a| {
-                a.iter()
-                    .map(|s| s.as_str().map(String::from))
-                    .collect::<Option<Vec<_>>>()
-            })
-            .with_context(|| {
-                format!("{path}: gait_parameters: expected an array of column names")
-            })?,
-    };
+    let input: FitInput = serde_json::from_str(&text).map_err(|e| {
+        if e.is_data() {
+            anyhow::anyhow!("{path}: {e}")
+        } else {
+            anyhow::anyhow!("{path}: not valid JSON: {e}")
+        }
+    })?;
+    let gait_names: Vec<String> = input
+        .gait_parameters
+        .clone()
+        .unwrap_or_else(|| vec!["LH".into(), "SL".into()]);
     let n_gait = gait_names.len();
     if n_gait == 0 {
         bail!("{path}: gait_parameters: at least one gait parameter is needed");
     }
-    let chars = field(root, "characteristics", &path)?
-        .as_object()
-        .with_context(|| format!("{path}: characteristics: expected an object"))?;
+    let chars = required(&input.characteristics, "characteristics", &path)?;
     if chars.is_empty() {
         bail!("{path}: characteristics: no characteristic to fit");
     }
     let model_probe = PowerLawModel::new(ModelForm::Direct, n_gait);
-    let x0 = match root.get("x0") {
-        Some(v) => numbers(v, &format!("{path}: x0"))?,
-        None => model_probe.generic_start(),
-    };
     let (default_lb, default_ub) = model_probe.bounds();
-    let lb = root
-        .get("lb")
-        .map(|v| numbers(v, &format!("{path}: lb")))
-        .transpose()?
-        .unwrap_or(default_lb);
-    let ub = root
-        .get("ub")
-        .map(|v| numbers(v, &format!("{path}: ub")))
-        .transpose()?
-        .unwrap_or(default_ub);
+    let x0 = input
+        .x0
+        .clone()
+        .unwrap_or_else(|| model_probe.generic_start());
+    let lb = input.lb.clone().unwrap_or(default_lb);
+    let ub = input.ub.clone().unwrap_or(default_ub);
     for (name, v) in [("x0", &x0), ("lb", &lb), ("ub", &ub)] {
         if v.len() != model_probe.n_params() {
             bail!(
@@ -174,26 +211,21 @@ pub fn run(args: &FitArgs) -> Result<()> {
     }
     if lb != model_probe.bounds().0 || ub != model_probe.bounds().1 {
         bail!(
-            "{path}: lb/ub: only the bounds of DESIGN.md §3.3 are supported (a_i1 in [0, 100], a_i2 in [-3, 3], a_0 in [-10, 10])"
+            "{path}: lb/ub: only the models' own bounds are supported (a_i1 in [0, 100], a_i2 in [-3, 3], a_0 in [-10, 10])"
         );
     }
 
     let mut datasets = Vec::new();
-    for (name, v) in chars {
+    for (name, c) in chars {
         let cpath = format!("{path}: characteristics.{name}");
-        let obj = v
-            .as_object()
-            .with_context(|| format!("{cpath}: expected an object"))?;
-        let inverse = match obj.get("inverse_model") {
-            None => false,
-            Some(b) => b
-                .as_bool()
-                .with_context(|| format!("{cpath}.inverse_model: expected true or false"))?,
-        };
-        let y = numbers(field(obj, "y", &cpath)?, &format!("{cpath}.y"))?;
+        let inverse = c.inverse_model;
+        let y = required(&c.y, "y", &cpath)?.clone();
         let cols: Vec<Vec<f64>> = gait_names
             .iter()
-            .map(|g| numbers(field(obj, g, &cpath)?, &format!("{cpath}.{g}")))
+            .map(|g| {
+                let column = c.columns.get(g).cloned();
+                numbers(required(&column, g, &cpath)?, &format!("{cpath}.{g}"))
+            })
             .collect::<Result<_>>()?;
         for (g, c) in gait_names.iter().zip(&cols) {
             if c.len() != y.len() {
@@ -206,10 +238,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
                 );
             }
         }
-        let sigma = obj
-            .get("sigma")
-            .map(|s| numbers(s, &format!("{cpath}.sigma")))
-            .transpose()?;
+        let sigma = c.sigma.clone();
         if let Some(s) = &sigma {
             if s.len() != y.len() {
                 bail!("{cpath}: sigma has {} rows but y has {}", s.len(), y.len());
@@ -264,12 +293,13 @@ pub fn run(args: &FitArgs) -> Result<()> {
         fits.push((d, result));
     }
 
-    let gait = match root.get("gait_canonical") {
-        None => None,
-        Some(g) => Some(solve_canonical(g, &fits, n_gait, &path)?),
-    };
+    let gait = input
+        .gait_canonical
+        .as_ref()
+        .map(|g| solve_canonical(g, &fits, n_gait, &path))
+        .transpose()?;
 
-    let mut characteristics = Map::new();
+    let mut characteristics = IndexMap::new();
     for (d, r) in &fits {
         let entry = CharacteristicFit {
             name: d.name.clone(),
@@ -281,7 +311,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
             njev: r.njev,
             status: format!("{:?}", r.status),
         };
-        characteristics.insert(d.name.clone(), serde_json::to_value(entry)?);
+        characteristics.insert(d.name.clone(), entry);
     }
     let report = FitReport {
         input: path,
@@ -297,16 +327,13 @@ pub fn run(args: &FitArgs) -> Result<()> {
 }
 
 fn solve_canonical(
-    g: &Value,
+    g: &CanonicalInput,
     fits: &[(Dataset, TrfResult)],
     n_gait: usize,
     path: &str,
 ) -> Result<GaitSolution> {
     let gpath = format!("{path}: gait_canonical");
-    let obj = g
-        .as_object()
-        .with_context(|| format!("{gpath}: expected an object"))?;
-    let weights = numbers(field(obj, "weights", &gpath)?, &format!("{gpath}.weights"))?;
+    let weights = required(&g.weights, "weights", &gpath)?.clone();
     if weights.len() != fits.len() {
         bail!(
             "{gpath}.weights: expected one weight per characteristic ({}), found {}",
@@ -317,16 +344,16 @@ fn solve_canonical(
     if let Some(i) = weights.iter().position(|w| *w < 0.0) {
         bail!("{gpath}.weights[{i}]: weights must be non-negative");
     }
+    // The paper's bounds where the problem is the paper's (L_H and S_L); otherwise required.
+    let (paper_lower, paper_upper) = paper_bounds_mm();
     let default_bounds = |b: [f64; 2]| if n_gait == 2 { Some(b.to_vec()) } else { None };
-    let lower = match obj.get("lb") {
-        Some(v) => numbers(v, &format!("{gpath}.lb"))?,
-        None => default_bounds(PAPER_GAIT_LOWER_MM)
-            .with_context(|| format!("{gpath}: lb is required"))?,
+    let lower = match &g.lb {
+        Some(v) => v.clone(),
+        None => default_bounds(paper_lower).with_context(|| format!("{gpath}: lb is required"))?,
     };
-    let upper = match obj.get("ub") {
-        Some(v) => numbers(v, &format!("{gpath}.ub"))?,
-        None => default_bounds(PAPER_GAIT_UPPER_MM)
-            .with_context(|| format!("{gpath}: ub is required"))?,
+    let upper = match &g.ub {
+        Some(v) => v.clone(),
+        None => default_bounds(paper_upper).with_context(|| format!("{gpath}: ub is required"))?,
     };
     if lower.len() != n_gait || upper.len() != n_gait {
         bail!("{gpath}: lb and ub need {n_gait} entries each");
@@ -338,8 +365,8 @@ fn solve_canonical(
             upper[i]
         );
     }
-    let x0 = match obj.get("x0") {
-        Some(v) => numbers(v, &format!("{gpath}.x0"))?,
+    let x0 = match &g.x0 {
+        Some(v) => v.clone(),
         None => (0..n_gait).map(|i| 0.5 * (lower[i] + upper[i])).collect(),
     };
     if x0.len() != n_gait {
@@ -378,18 +405,13 @@ fn print_table(report: &FitReport, gait_names: &[String]) {
         "characteristic", "rows", "cost", "nfev"
     );
     for (name, v) in &report.characteristics {
-        let x: Vec<String> = v["x"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|x| format!("{:.6}", x.as_f64().unwrap_or(f64::NAN)))
-            .collect();
+        let x: Vec<String> = v.x.iter().map(|x| format!("{x:.6}")).collect();
         println!(
             "{:<14} {:>5} {:>14.9e} {:>5}  [{}]",
             name,
-            v["rows"],
-            v["cost"].as_f64().unwrap_or(f64::NAN),
-            v["nfev"],
+            v.rows,
+            v.cost,
+            v.nfev,
             x.join(", ")
         );
     }

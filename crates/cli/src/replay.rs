@@ -1,27 +1,22 @@
 //! `terrastride replay FILE --map MAP`: characterise terrain from a recorded log.
 //!
 //! Dispatches on the file extension: `.csv` is read through a robot map (terrastride-logs);
-//! `.mcap` (issue 4) re-runs an `adapt`, `characterise` or `run` log. Also the `walk --csv` recorder.
+//! `.mcap` re-runs an `adapt`, `characterise` or `run` log.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use terrastride_gait::plant::Telemetry;
-use terrastride_gait::robot::RobotDescription;
 use terrastride_logs::map::RobotMap;
 use terrastride_logs::replay::replay_csv;
 use terrastride_logs::report;
-use terrastride_logs::writer::LongCsvWriter;
-use terrastride_sim::walk::TickRecord;
 
 /// Replay a recorded log.
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
-    /// The log: a `.mcap` file written by `terrastride adapt --record` or `characterise
-    /// --record`, or a `.csv` file
-    /// (wide or long format, see README "Replaying your own robot's CSV logs").
+    /// The log: a `.mcap` file written by `terrastride adapt --record`, `characterise
+    /// --record` or `run --record`, or a `.csv` file (wide or long format, see docs/logs.md).
     pub file: PathBuf,
     /// Robot map TOML (columns, units, roles, reference joint), or `builtin:phantomx`,
     /// `builtin:quadruped`. Required for CSV logs.
@@ -157,52 +152,4 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// The `walk --csv` recorder: telemetry and goals as a long-format CSV.
-pub struct WalkCsv {
-    path: PathBuf,
-    writer: LongCsvWriter<BufWriter<File>>,
-    error: Option<std::io::Error>,
-}
-
-/// Open the `walk --csv` file, if one was asked for.
-pub fn open_walk_csv(
-    path: Option<&Path>,
-    robot: &RobotDescription,
-) -> anyhow::Result<Option<WalkCsv>> {
-    let Some(path) = path else { return Ok(None) };
-    let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let legs = robot.legs.iter().map(|l| l.name.clone()).collect();
-    Ok(Some(WalkCsv {
-        path: path.to_path_buf(),
-        writer: LongCsvWriter::new(BufWriter::new(file), legs)?,
-        error: None,
-    }))
-}
-
-impl WalkCsv {
-    /// Record one control tick (the first write error is kept for [`WalkCsv::finish`]).
-    pub fn record(&mut self, t: &Telemetry, tick: &TickRecord<'_>) {
-        if self.error.is_some() {
-            return;
-        }
-        let r = t
-            .servo
-            .iter()
-            .try_for_each(|s| self.writer.servo(s))
-            .and_then(|()| self.writer.goals(tick.time_s, tick.goals_rad));
-        self.error = r.err();
-    }
-
-    /// Flush, reporting any write error.
-    pub fn finish(self) -> anyhow::Result<()> {
-        if let Some(e) = self.error {
-            return Err(e).with_context(|| format!("writing {}", self.path.display()));
-        }
-        self.writer
-            .finish()
-            .with_context(|| format!("writing {}", self.path.display()))?;
-        Ok(())
-    }
 }

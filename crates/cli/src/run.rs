@@ -20,9 +20,9 @@ use terrastride_core::telemetry::JointRole;
 use terrastride_dxl::plant::{DxlPlant, DxlPlantConfig, PlantHealth};
 use terrastride_gait::cpg::GaitParams;
 use terrastride_gait::robot::RobotDescription;
-use terrastride_lab::adapt::{NoObserver, TrialObserver};
 use terrastride_lab::record::{LogHeader, Recorder};
 use terrastride_lab::robot::{RobotRunReport, RobotRunSpec, RunStage, StopCause, run_robot};
+use terrastride_lab::trial::{NoObserver, TrialObserver};
 
 /// Scans of one ID (each a PING and one retry) before a servo counts as missing.
 const PRESENCE_TRIES: usize = 4;

@@ -10,8 +10,10 @@ use anyhow::bail;
 use terrastride_core::binner::Estimate;
 use terrastride_gait::cpg::GaitParams;
 use terrastride_gait::robot::RobotDescription;
+use terrastride_lab::csv_log::CsvRecorder;
+use terrastride_lab::trial::{Observers, TrialObserver};
+use terrastride_lab::walk::{WalkReport, WalkSpec, walk_on_sim};
 use terrastride_sim::hexapod::TelemetryConfig;
-use terrastride_sim::walk::{WalkReport, WalkSpec};
 
 /// Walk a fixed gait on a simulated terrain.
 #[derive(clap::Args, Debug)]
@@ -47,7 +49,8 @@ pub struct WalkArgs {
     #[arg(long)]
     pub json: bool,
     /// Also write the telemetry (loads, measured positions) and the goals as a long-format
-    /// CSV log, replayable with `terrastride replay FILE --map builtin:phantomx`.
+    /// CSV log (the file must not exist), replayable with `terrastride replay FILE --map
+    /// builtin:phantomx`.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
     // --record, --live: a walk's log has no cycle records; it is for viewing, not replay.
@@ -88,40 +91,34 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let mut csv = crate::replay::open_walk_csv(args.csv.as_deref(), &spec.robot)?;
+    let mut csv = args
+        .csv
+        .as_deref()
+        .map(|p| CsvRecorder::create(p, &spec.robot))
+        .transpose()?;
     let header = terrastride_lab::record::LogHeader {
         params: Some(params),
         ..terrastride_lab::record::LogHeader::new("walk", &spec.terrain.name, args.seed)
     };
     let mut recorder = args.streams.open(&header, &spec.robot)?;
-    let report = terrastride_sim::walk::run_recorded(
-        &spec,
-        |f| {
-            if let Some(b) = &bar {
-                b.set_position((f * 1000.0) as u64);
-            }
-        },
-        |t, tick| {
-            if let Some(w) = &mut csv {
-                w.record(t, tick);
-            }
-            if let Some(m) = &mut recorder {
-                use terrastride_lab::adapt::TrialObserver;
-                let goals = terrastride_gait::plant::JointGoals {
-                    time_s: tick.time_s,
-                    positions_rad: tick.goals_rad.to_vec(),
-                };
-                m.tick(tick.time_s, &goals, t);
-                m.gait_phase(tick.time_s, tick.cpg);
-            }
-        },
-    );
+    let mut observers: Vec<&mut dyn TrialObserver> = Vec::new();
+    if let Some(w) = &mut csv {
+        observers.push(w);
+    }
+    if let Some(m) = &mut recorder {
+        observers.push(m);
+    }
+    let report = walk_on_sim(&spec, &mut Observers(observers), |f| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    });
     // Close the log even when the walk failed: what it recorded up to there is intact.
     crate::experiments::close_recorder(recorder)?;
-    let report = report?;
     if let Some(w) = csv {
         w.finish()?;
     }
+    let report = report?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -167,7 +164,12 @@ fn print_text(out: &mut impl Write, r: &WalkReport) -> std::io::Result<()> {
         r.no_slip_distance_m,
         r.lateral_m
     )?;
-    writeln!(out, "speed           {:.4} m/s", r.speed_mps)?;
+    let window = match &r.window {
+        Some(w) => format!("(cycles {}–{})", w.cycles[0], w.cycles[1] - 1),
+        None => "(no whole cycle from cycle 2 on: walk longer for these)".to_string(),
+    };
+    let opt = |v: Option<f64>, p: usize| v.map_or("—".to_string(), |v| format!("{v:.p$}"));
+    writeln!(out, "speed           {} m/s {window}", opt(r.speed_mps, 4))?;
     writeln!(out, "heading drift   {:+.2}°", r.heading_drift_deg)?;
     writeln!(
         out,
@@ -175,8 +177,16 @@ fn print_text(out: &mut impl Write, r: &WalkReport) -> std::io::Result<()> {
         if r.upright { "yes" } else { "NO" },
         r.min_up_z
     )?;
-    writeln!(out, "bus current     {:.3} A (mean)", r.mean_bus_current_a)?;
-    writeln!(out, "cost of transp. {:.2}", r.cost_of_transport)?;
+    writeln!(
+        out,
+        "bus current     {} A (mean) {window}",
+        opt(r.mean_bus_current_a, 3)
+    )?;
+    writeln!(
+        out,
+        "cost of transp. {} {window}",
+        opt(r.cost_of_transport, 3)
+    )?;
     writeln!(
         out,
         "|torque| mean   coxa {:.3}, femur {:.3}, tibia {:.3} N·m",
@@ -203,26 +213,33 @@ fn print_text(out: &mut impl Write, r: &WalkReport) -> std::io::Result<()> {
     writeln!(out)?;
     writeln!(
         out,
-        "cycle  {:<38} {:<38} {:<38}",
-        "slippage 1/(N·m) [95 %]", "sinkage N·m [95 %]", "resistance N·m [95 %]"
+        "cycle  {:<38} {:<38} {:<38} {:>7} {:>8}",
+        "slippage 1/(N·m) [95 %]",
+        "sinkage N·m [95 %]",
+        "resistance N·m [95 %]",
+        "c_T",
+        "current A"
     )?;
     for c in &r.cycles {
+        let k = &c.characteristics;
+        let e = c.energy.as_ref();
         writeln!(
             out,
-            "{:>5}  {:<38} {:<38} {:<38}",
-            c.cycle,
-            fmt_est(&c.robot.slippage),
-            fmt_est(&c.robot.sinkage),
-            fmt_est(&c.robot.resistance)
+            "{:>5}  {:<38} {:<38} {:<38} {:>7} {:>8}",
+            k.cycle,
+            fmt_est(&k.robot.slippage),
+            fmt_est(&k.robot.sinkage),
+            fmt_est(&k.robot.resistance),
+            opt(e.and_then(|e| e.cost_of_transport), 3),
+            opt(e.map(|e| e.mean_current_a), 3),
         )?;
     }
-    let m = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.4}"));
     writeln!(
         out,
         " mean  {:<38} {:<38} {:<38}",
-        m(r.means.slippage),
-        m(r.means.sinkage),
-        m(r.means.resistance)
+        opt(r.means.slippage, 4),
+        opt(r.means.sinkage, 4),
+        opt(r.means.resistance, 4)
     )?;
     Ok(())
 }

@@ -1,4 +1,4 @@
-//! Cost of transport (paper §4.3, Eq. 2 and 3; DESIGN.md §3.5).
+//! Cost of transport (paper §4.3, Eq. 2 and 3).
 //!
 //! ```text
 //! c_T = V · I / (m · g · v)                                      (Eq. 2, dimensionless)
@@ -18,8 +18,7 @@
 //! assert!((pct - 5.87 * 0.05 / (5.77 * 0.10) * 100.0).abs() < 1e-9);
 //! ```
 
-/// Standard gravity, m/s².
-pub const STANDARD_GRAVITY_M_PER_S2: f64 = 9.80665;
+pub use terrastride_units::STANDARD_GRAVITY_M_PER_S2;
 
 /// Why a cost of transport could not be computed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

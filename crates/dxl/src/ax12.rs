@@ -19,8 +19,8 @@
 //! # Load
 //!
 //! Present Load is a 10-bit magnitude, "about 0.1 %" of the maximum torque per unit, plus the
-//! direction bit. Following the design (DESIGN.md §3.2) 1023 is taken as 100 % of the 1.5 N·m
-//! stall torque, so one unit is 1.466 mN·m; the e-manual's 0.1 % would make it 1.5 mN·m, 2.3 %
+//! direction bit. terrastride takes 1023 as 100 % of the 1.5 N·m stall torque, so one unit is
+//! 1.466 mN·m; the e-manual's 0.1 % would make it 1.5 mN·m, 2.3 %
 //! more. The e-manual warns that the value is inferred from the motor drive, not measured by a
 //! torque sensor: good for direction and relative size, not for weighing.
 
@@ -28,8 +28,10 @@ use thiserror::Error;
 
 /// Model number the AX-12, AX-12+ and AX-12A report at address 0.
 pub const MODEL_NUMBER: u16 = 12;
-/// Stall torque at 12 V, 1.5 A (N·m): 100 % of Present Load, Torque Limit and Max Torque.
-pub const STALL_TORQUE_NM: f64 = 1.5;
+/// The register units, defined once for every crate in `terrastride-units`.
+pub use terrastride_units::ax12::{
+    DIRECTION_BIT, POSITION_RANGE_DEG, POSITION_UNIT_RAD, RAW_MAX, STALL_TORQUE_NM, TORQUE_UNIT_NM,
+};
 /// Stall current at 12 V (A).
 pub const STALL_CURRENT_A: f64 = 1.5;
 /// No-load speed at 12 V (rpm).
@@ -38,20 +40,12 @@ pub const NO_LOAD_SPEED_RPM: f64 = 59.0;
 pub const NO_LOAD_SPEED_RAD_S: f64 = NO_LOAD_SPEED_RPM * RPM_TO_RAD_S;
 /// Gear ratio.
 pub const GEAR_RATIO: f64 = 254.0;
-/// Position range (degrees) covered by raw positions 0–1023.
-pub const POSITION_RANGE_DEG: f64 = 300.0;
-/// Largest raw position (and the largest magnitude of speed, load and torque values).
-pub const RAW_MAX: u16 = 1023;
 /// Raw position of the centre of the range (150°).
-pub const POSITION_CENTER: u16 = 512;
-/// One position step in radians: 300° / 1023 = 0.293° = 5.118 mrad.
-pub const POSITION_UNIT_RAD: f64 = POSITION_RANGE_DEG / 1023.0 * DEG_TO_RAD;
+pub const POSITION_CENTER: u16 = terrastride_units::ax12::POSITION_CENTRE;
 /// One speed step (Moving Speed, Present Speed in joint mode) in rpm: "about 0.111 rpm".
 pub const SPEED_UNIT_RPM: f64 = 0.111;
 /// One speed step in rad/s: 0.111 rpm = 11.6 mrad/s.
 pub const SPEED_UNIT_RAD_S: f64 = SPEED_UNIT_RPM * RPM_TO_RAD_S;
-/// One load or torque step in N·m: 1.5 N·m / 1023.
-pub const TORQUE_UNIT_NM: f64 = STALL_TORQUE_NM / 1023.0;
 /// One Return Delay Time step: 2 µs.
 pub const RETURN_DELAY_UNIT_US: u32 = 2;
 /// Size of the control table in bytes (addresses 0–49).
@@ -62,9 +56,7 @@ pub const TELEMETRY_ADDRESS: u8 = 36;
 /// Length of the telemetry block (Present Position, Speed, Load, Voltage, Temperature).
 pub const TELEMETRY_LEN: u8 = 8;
 
-const DEG_TO_RAD: f64 = core::f64::consts::PI / 180.0;
 const RPM_TO_RAD_S: f64 = 2.0 * core::f64::consts::PI / 60.0;
-const DIRECTION_BIT: u16 = 1 << 10;
 
 /// Whether a register may be written.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -334,8 +326,7 @@ fn round_clamped(x: f64, max: u16) -> u16 {
 }
 
 fn signed_from_raw(raw: u16) -> i16 {
-    let mag = (raw & 0x3FF) as i16;
-    if raw & DIRECTION_BIT != 0 { -mag } else { mag }
+    terrastride_units::ax12::signed_steps(raw)
 }
 
 fn signed_to_raw(steps: f64) -> u16 {

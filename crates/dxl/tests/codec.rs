@@ -320,12 +320,12 @@ fn issue6_register_map_matches_emanual() {
 
 #[test]
 fn issue6_conversions_to_si() {
-    // Position: 0–1023 over 300°, centre 512.
+    // Position: 300° in 1024 steps (0–1023), centre 512 at exactly 150°.
     assert_eq!(Position::from_raw(0).unwrap().radians(), 0.0);
     let full = Position::from_raw(1023).unwrap().radians();
-    assert!((full - 300f64.to_radians()).abs() < 1e-12);
+    assert!((full - 300f64.to_radians() * 1023.0 / 1024.0).abs() < 1e-12);
     assert!(Position::CENTER.radians_from_center().abs() < 1e-12);
-    assert!((Position::CENTER.radians() - 150.0f64.to_radians()).abs() < 0.003);
+    assert!((Position::CENTER.radians() - 150.0f64.to_radians()).abs() < 1e-12);
     assert_eq!(
         Position::from_radians(Position::CENTER.radians())
             .unwrap()

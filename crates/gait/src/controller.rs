@@ -276,9 +276,8 @@ impl Controller {
         now_s: f64,
         telemetry: &Telemetry,
     ) -> Result<Vec<CycleRecord>, ControllerError> {
-        let f = cpg.params().frequency_hz;
-        let turns_now = cpg.phase().cycle as f64 + cpg.phase_cycles();
-        let turns_at = |t: f64| turns_now - f * (now_s - t);
+        let turns_at = |t: f64| cpg.turns_at(now_s, t);
+        let turns_now = turns_at(now_s);
         for s in &telemetry.servo {
             // Rejections are counted by the binner; none of them stops the loop.
             let _ = self
@@ -328,6 +327,30 @@ impl Controller {
             self.closed_through = done;
         }
         Ok(out)
+    }
+
+    /// Close every reference cycle that has ended by `now_s` (the CPG advanced to it) and is
+    /// not closed yet, without waiting for the close margin: the end of a run or a log, when
+    /// no more telemetry will come. The filter is not fed (the run is over). Returns the
+    /// cycles closed, oldest first.
+    pub fn close_ended(&mut self, cpg: &TripodCpg, now_s: f64) -> Vec<CycleRecord> {
+        let done = cpg.turns_at(now_s, now_s).floor() as i64 - 1;
+        let mut out = Vec::new();
+        if done > self.closed_through {
+            for characteristics in self.binner.close_through(done) {
+                let cycle = characteristics.cycle;
+                out.push(CycleRecord {
+                    cycle,
+                    closed_at_s: now_s,
+                    walked: self.params_of_cycle(cycle),
+                    energy: self.energy_of_cycle(cycle),
+                    characteristics,
+                    update: None,
+                });
+            }
+            self.closed_through = done;
+        }
+        out
     }
 
     fn adapt(

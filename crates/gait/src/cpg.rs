@@ -63,15 +63,24 @@ pub struct GaitBounds {
 }
 
 impl GaitBounds {
-    /// DESIGN.md §4 defaults: L_H 20–50 mm, S_L from 20 mm to the largest stride the leg
-    /// workspace allows at the highest leg height, frequency 0.1–2 Hz.
+    /// The paper's bounds (§4.3): L_H 20–50 mm, S_L 20–500 mm, and frequency 0.1–2 Hz (the
+    /// paper walks at a fixed frequency).
+    pub const PAPER: GaitBounds = GaitBounds {
+        leg_height_m: [0.020, 0.050],
+        stride_m: [0.020, 0.500],
+        frequency_hz: [0.1, 2.0],
+    };
+
+    /// The paper's bounds with S_L capped at the largest stride `robot`'s leg workspace
+    /// allows at the highest leg height (195.5 mm for the PhantomX, where the paper's robot
+    /// reached 500 mm).
     pub fn for_robot(robot: &RobotDescription) -> Self {
-        let leg_height_m = [0.020, 0.050];
-        let max = max_stride(robot, leg_height_m[1]).max(0.020);
+        let paper = GaitBounds::PAPER;
+        let lower = paper.stride_m[0];
+        let max = max_stride(robot, paper.leg_height_m[1]).max(lower);
         GaitBounds {
-            leg_height_m,
-            stride_m: [0.020, max],
-            frequency_hz: [0.1, 2.0],
+            stride_m: [lower, max.min(paper.stride_m[1])],
+            ..paper
         }
     }
 
@@ -237,6 +246,23 @@ impl TripodCpg {
     /// Reference phase in cycles, [0, 1).
     pub fn phase_cycles(&self) -> f64 {
         self.phase
+    }
+
+    /// Reference turns (cycles since the start, fraction included) at time `time_s`, for a
+    /// CPG last advanced to plant time `now_s`:
+    ///
+    /// ```text
+    /// turns(t) = turns(now) − f · (now − t)
+    /// ```
+    ///
+    /// with `f` the frequency walked now. Exact for any `t` since the frequency last changed
+    /// (it changes only through [`TripodCpg::set_params`], which the controller calls at
+    /// most once a cycle), so telemetry that arrives late is phased by its own timestamp. This
+    /// is the one place the phase of a timestamp is computed: every consumer of telemetry
+    /// (the controller, recorders, figures) calls it.
+    pub fn turns_at(&self, now_s: f64, time_s: f64) -> f64 {
+        let turns_now = self.cycle as f64 + self.phase;
+        turns_now - self.params.frequency_hz * (now_s - time_s)
     }
 
     /// Phase of leg `leg` in degrees, [0, 360).

@@ -1,13 +1,13 @@
 //! The paper's §4.3 adaptation trial, on any [`Plant`].
 //!
-//! A trial is four stages, all in one run of the control loop ([`drive_until`]):
+//! A trial is four stages, all in one run of the trial kernel ([`crate::trial`]):
 //!
 //! 1. **settle**: stand in the gait's start pose for [`AdaptSpec::settle_s`];
 //! 2. **initial**: walk the initial gait; reference cycles `1..=initial_cycles` are the
 //!    initial window (cycle 0 starts from standing and is not used);
-//! 3. **adapt**: feed every cycle to the Dual EKF through the [`Controller`] until the filter
-//!    reports convergence (its own test: the nominal gait moved less than 0.5 % of the range
-//!    for 3 cycles, DESIGN.md §3.4) after at least [`AdaptSpec::min_adapt_cycles`] updates, or
+//! 3. **adapt**: feed every cycle to the Dual EKF through the controller until the filter
+//!    reports convergence (its own test: the nominal gait, dither excluded, moved less than
+//!    0.5 % of the range for 3 cycles) after at least [`AdaptSpec::min_adapt_cycles`] updates, or
 //!    until [`AdaptSpec::max_adapt_cycles`];
 //! 4. **adapted**: walk the filter's nominal gait (dither off); after one cycle of transition,
 //!    `adapted_cycles` cycles are the adapted window.
@@ -28,13 +28,16 @@ use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 use terrastride_core::cot::{WindowMeans, percent_cost_of_transport};
 use terrastride_core::dual_ekf::{DitherAtBound, DualEkfConfig, FilterEvent, Objective};
-use terrastride_gait::controller::{Controller, ControllerConfig, CycleRecord};
-use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::plant::Plant;
 use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
-use crate::experiments::{SweepTrial, TrialStart};
+use crate::trial::{
+    DEFAULT_CONTROL_PERIOD_S, GaitControl, Stage, Stages, Tick, TrajectoryPoint, Trial,
+    TrialObserver, WindowReport, check_control_period,
+};
 
 /// Which objective the gait adapter minimises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -100,7 +103,7 @@ impl AdaptSpec {
             min_adapt_cycles: 8,
             max_adapt_cycles: 45,
             adapted_cycles: 10,
-            control_period_s: 0.01,
+            control_period_s: DEFAULT_CONTROL_PERIOD_S,
             ekf_overrides: Vec::new(),
         }
     }
@@ -135,91 +138,6 @@ impl AdaptSpec {
     }
 }
 
-/// A controller period the loop can run: in (0, 0.1] s.
-pub(crate) fn check_control_period(period_s: f64) -> Result<(), LabError> {
-    if period_s.is_finite() && period_s > 0.0 && period_s <= 0.1 {
-        Ok(())
-    } else {
-        Err(LabError::Spec {
-            field: "control_period_s",
-            reason: "must be in (0, 0.1] s".to_string(),
-        })
-    }
-}
-
-/// One cycle of a trial, for trajectories and figures.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrajectoryPoint {
-    /// Reference cycle.
-    pub cycle: i64,
-    /// Plant time at which the cycle closed, s.
-    pub time_s: f64,
-    /// Stage: `initial`, `adapt` or `adapted`.
-    pub stage: Stage,
-    /// Walked L_H, mm.
-    pub leg_height_mm: f64,
-    /// Walked S_L, mm.
-    pub stride_mm: f64,
-    /// The filter's nominal L_H after this cycle, mm (adaptation cycles only).
-    pub nominal_leg_height_mm: Option<f64>,
-    /// The filter's nominal S_L after this cycle, mm.
-    pub nominal_stride_mm: Option<f64>,
-    /// Robot characteristics of the cycle.
-    pub characteristics: PerCharacteristic<Option<f64>>,
-    /// Cost of transport over the cycle's clean first half.
-    pub cost_of_transport: Option<f64>,
-    /// Mean bus current over the cycle's clean first half, A.
-    pub current_a: Option<f64>,
-}
-
-impl TrajectoryPoint {
-    /// The point of a closed cycle `r`, walked in `stage`.
-    pub fn of(r: &CycleRecord, stage: Stage) -> Self {
-        let u = r.update.as_ref();
-        TrajectoryPoint {
-            cycle: r.cycle,
-            time_s: r.closed_at_s,
-            stage,
-            leg_height_mm: r.walked.leg_height_m * 1e3,
-            stride_mm: r.walked.stride_m * 1e3,
-            nominal_leg_height_mm: u.map(|u| u.nominal_mm[0]),
-            nominal_stride_mm: u.map(|u| u.nominal_mm[1]),
-            characteristics: r.characteristics.robot.map(|_, e| e.map(|e| e.value)),
-            cost_of_transport: r.energy.and_then(|e| e.cost_of_transport),
-            current_a: r.energy.map(|e| e.mean_current_a),
-        }
-    }
-}
-
-/// Stage of a trial.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// Walking the initial gait.
-    Initial,
-    /// Adapting.
-    Adapt,
-    /// Walking the adapted gait.
-    Adapted,
-}
-
-/// Means over a window, with its cost of transport.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct WindowReport {
-    /// First and one-past-last reference cycle.
-    pub cycles: [i64; 2],
-    /// Gait walked.
-    pub leg_height_mm: f64,
-    /// Gait walked.
-    pub stride_mm: f64,
-    /// Mean bus current, A.
-    pub current_a: f64,
-    /// Mean ground-truth speed, m/s.
-    pub speed_mps: f64,
-    /// Eq. 2.
-    pub cost_of_transport: f64,
-}
-
 /// The outcome of an adaptation trial.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdaptReport {
@@ -245,109 +163,6 @@ pub struct AdaptReport {
     pub trajectory: Vec<TrajectoryPoint>,
     /// Torque weights used (inverse initial means), if the objective is torque.
     pub torque_weights: Option<PerCharacteristic<f64>>,
-}
-
-/// Something that watches a trial tick by tick (a recorder, a live view).
-///
-/// A sweep of trials (the characterisation, [`crate::experiments::characterise_observed`])
-/// runs them one after another, each between [`TrialObserver::begin_trial`] and
-/// [`TrialObserver::end_trial`], each on a fresh plant whose time starts again at 0.
-pub trait TrialObserver {
-    /// A control tick ended at plant time `now_s`: the goals sent during it and what arrived.
-    fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
-        let _ = (now_s, goals, telemetry);
-    }
-    /// The CPG after the same tick (its phase and the gait it walks, [`GaitPhase::of`]).
-    /// Passed as is so that an observer that does not log it costs nothing per tick.
-    fn gait_phase(&mut self, now_s: f64, cpg: &TripodCpg) {
-        let _ = (now_s, cpg);
-    }
-    /// A cycle closed.
-    fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
-        let _ = (record, stage);
-    }
-    /// A trial of a sweep starts (on a fresh plant).
-    fn begin_trial(&mut self, trial: &TrialStart) {
-        let _ = trial;
-    }
-    /// A trial of a sweep ended with this measurement.
-    fn end_trial(&mut self, trial: &SweepTrial) {
-        let _ = trial;
-    }
-}
-
-/// Stand in the CPG's start pose for `settle_s` (a trial's first tick, shown to `observer`).
-pub(crate) fn settle<P: Plant>(
-    plant: &mut P,
-    cpg: &TripodCpg,
-    settle_s: f64,
-    observer: &mut dyn TrialObserver,
-) -> Result<(), LabError> {
-    let plant_err = |e: P::Error| LabError::Plant(e.to_string());
-    let mut telemetry = Telemetry::default();
-    let goals = JointGoals {
-        time_s: plant.time_s(),
-        positions_rad: cpg.joint_goals()?,
-    };
-    plant.send_goals(&goals).map_err(plant_err)?;
-    plant
-        .receive(plant.time_s() + settle_s.max(0.0), &mut telemetry)
-        .map_err(plant_err)?;
-    observer.tick(plant.time_s(), &goals, &telemetry);
-    Ok(())
-}
-
-/// The goals the loop sends at `now_s` (the CPG has advanced to it), for observers.
-/// The CPG's phase and gait at a tick (`/gait/phase` in a log).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct GaitPhase {
-    /// Completed reference (leg 0) cycles.
-    pub cycle: u64,
-    /// Reference phase, degrees in [0, 360).
-    pub phase_deg: f64,
-    /// Each leg's phase, degrees in [0, 360).
-    pub leg_phase_deg: Vec<f64>,
-    /// L_H the CPG walks now, mm.
-    pub leg_height_mm: f64,
-    /// S_L the CPG walks now, mm.
-    pub stride_mm: f64,
-    /// Step frequency, Hz.
-    pub frequency_hz: f64,
-}
-
-impl GaitPhase {
-    /// The state of `cpg` now.
-    pub fn of(cpg: &TripodCpg) -> Self {
-        let phase = cpg.phase();
-        let params = cpg.params();
-        GaitPhase {
-            cycle: phase.cycle,
-            phase_deg: phase.phase_deg,
-            leg_phase_deg: (0..cpg.num_legs()).map(|l| cpg.leg_phase_deg(l)).collect(),
-            leg_height_mm: 1e3 * params.leg_height_m,
-            stride_mm: 1e3 * params.stride_m,
-            frequency_hz: params.frequency_hz,
-        }
-    }
-}
-
-pub(crate) fn tick_goals(cpg: &TripodCpg, now_s: f64) -> JointGoals {
-    JointGoals {
-        time_s: now_s,
-        positions_rad: cpg.joint_goals().unwrap_or_default(),
-    }
-}
-
-/// An observer that does nothing.
-pub struct NoObserver;
-impl TrialObserver for NoObserver {}
-
-pub(crate) fn controller_config(robot: &RobotDescription) -> ControllerConfig {
-    ControllerConfig {
-        close_margin_turns: 0.1,
-        supply_voltage_v: robot.servo.supply_voltage,
-        mass_kg: robot.total_mass(),
-    }
 }
 
 /// Set one numeric field of a Dual EKF configuration by name (for experiments and tuning).
@@ -407,12 +222,12 @@ pub fn apply_ekf_override(
 }
 
 /// The Dual EKF configuration for `bounds` and `objective`: the core's defaults with the
-/// excitation of short trials ([`DualEkfConfig::with_fast_settling`]: DESIGN.md §3.4's
-/// reflected dither decaying to 3 %), since a trial is judged on how soon its gait settles
-/// within at most 45 cycles. With the core's default schedule (20 % decaying by 0.97 per
-/// cycle to a 5 % floor, centred at the bounds) one `reproduce` trial of 20 missed
-/// convergence within 45 cycles (grass, seed 1) and one took 43 s (concrete, seed 3),
-/// over the paper's slowest 42.9 s (session 6).
+/// excitation of short trials ([`DualEkfConfig::with_fast_settling`]: a dither of 10 % of the
+/// range decaying by 0.93 per cycle to 3 %, reflected at a bound), since a trial is judged
+/// on how soon its gait settles within at most 45 cycles. With the core's default schedule
+/// (20 % decaying by 0.97 per cycle to a 5 % floor, centred at the bounds) one `reproduce`
+/// trial of 20 missed convergence within 45 cycles (grass, seed 1) and one took 43 s
+/// (concrete, seed 3), over the paper's slowest 42.9 s.
 pub fn ekf_config(bounds: &GaitBounds, objective: Objective) -> Result<DualEkfConfig, LabError> {
     Ok(DualEkfConfig::new(
         vec![bounds.leg_height_m[0] * 1e3, bounds.stride_m[0] * 1e3],
@@ -468,8 +283,128 @@ fn event_name(e: &FilterEvent) -> &'static str {
 
 enum State {
     Initial,
-    Adapting { started_s: f64 },
-    Adapted { from: i64 },
+    Adapting {
+        started_s: f64,
+    },
+    Adapted {
+        from: i64,
+    },
+    /// The adapted window is complete.
+    Done,
+}
+
+/// The stage logic of an adaptation trial (see the module docs).
+struct AdaptStages<'s, F: FnMut(f64)> {
+    spec: &'s AdaptSpec,
+    bounds: GaitBounds,
+    progress: F,
+    start_s: f64,
+    max_s: f64,
+    state: State,
+    trajectory: Vec<TrajectoryPoint>,
+    initial_window: Option<WindowMeans>,
+    adapted_window: Option<(i64, WindowMeans)>,
+    torque_weights: Option<PerCharacteristic<f64>>,
+    adapt_cycles: u32,
+    convergence_time_s: Option<f64>,
+    adaptation_time_s: f64,
+    converged: bool,
+    events: Vec<(String, u32)>,
+    adapted_params: GaitParams,
+}
+
+impl<F: FnMut(f64)> AdaptStages<'_, F> {
+    /// The Dual EKF configuration of the trial, with the spec's overrides.
+    fn ekf_config(&self, objective: Objective) -> Result<DualEkfConfig, LabError> {
+        let mut c = ekf_config(&self.bounds, objective)?;
+        for (k, v) in &self.spec.ekf_overrides {
+            apply_ekf_override(&mut c, k, *v)?;
+        }
+        Ok(c)
+    }
+}
+
+impl<F: FnMut(f64)> Stages for AdaptStages<'_, F> {
+    fn tick(&mut self, tick: &Tick<'_>) -> ControlFlow<()> {
+        (self.progress)(((tick.now_s - self.start_s) / self.max_s).clamp(0.0, 1.0));
+        ControlFlow::Continue(())
+    }
+
+    fn stage(&self, r: &CycleRecord) -> Stage {
+        match self.state {
+            State::Initial => Stage::Initial,
+            State::Adapting { .. } if r.update.is_some() => Stage::Adapt,
+            State::Adapting { .. } => Stage::Initial,
+            State::Adapted { .. } | State::Done => Stage::Adapted,
+        }
+    }
+
+    fn cycle(
+        &mut self,
+        gait: &mut GaitControl<'_>,
+        r: &CycleRecord,
+        stage: Stage,
+    ) -> Result<ControlFlow<()>, LabError> {
+        self.trajectory.push(TrajectoryPoint::of(r, stage));
+        let n_init = i64::from(self.spec.initial_cycles);
+        let n_after = i64::from(self.spec.adapted_cycles);
+        let now_s = gait.now_s();
+        match self.state {
+            State::Initial if r.cycle >= n_init => {
+                let w = gait
+                    .window_means(1, n_init + 1)
+                    .ok_or(LabError::NoGroundTruth)?;
+                self.initial_window = Some(w);
+                let objective = match self.spec.objective {
+                    ObjectiveKind::Cot => Objective::Cot,
+                    ObjectiveKind::Torque => {
+                        let w = torque_weights_of(&self.trajectory);
+                        self.torque_weights = Some(w);
+                        Objective::Torque { weights: w }
+                    }
+                };
+                let cfg = self.ekf_config(objective)?;
+                gait.start_adapting(cfg)?;
+                self.state = State::Adapting { started_s: now_s };
+            }
+            State::Adapting { started_s } => {
+                let Some(u) = &r.update else {
+                    return Ok(ControlFlow::Continue(()));
+                };
+                self.adapt_cycles += 1;
+                count_events(&mut self.events, &u.events);
+                if u.converged && self.convergence_time_s.is_none() {
+                    self.convergence_time_s = Some(now_s - started_s);
+                }
+                let done_converged = u.converged_at_cycle.is_some()
+                    && self.adapt_cycles >= self.spec.min_adapt_cycles;
+                if done_converged || self.adapt_cycles >= self.spec.max_adapt_cycles {
+                    self.converged = u.converged_at_cycle.is_some();
+                    self.adaptation_time_s = now_s - started_s;
+                    let b = self.bounds;
+                    self.adapted_params = GaitParams {
+                        leg_height_m: (u.nominal_mm[0] * 1e-3)
+                            .clamp(b.leg_height_m[0], b.leg_height_m[1]),
+                        stride_m: (u.nominal_mm[1] * 1e-3).clamp(b.stride_m[0], b.stride_m[1]),
+                        frequency_hz: self.spec.initial.frequency_hz,
+                    };
+                    let first = gait.walk_fixed(self.adapted_params)?;
+                    // One cycle of transition before the window.
+                    self.state = State::Adapted { from: first + 1 };
+                }
+            }
+            State::Adapted { from } if r.cycle >= from + n_after - 1 => {
+                let w = gait
+                    .window_means(from, from + n_after)
+                    .ok_or(LabError::NoGroundTruth)?;
+                self.adapted_window = Some((from, w));
+                self.state = State::Done;
+                return Ok(ControlFlow::Break(()));
+            }
+            _ => {}
+        }
+        Ok(ControlFlow::Continue(()))
+    }
 }
 
 /// Run an adaptation trial on `plant` (fresh: the trial settles it first).
@@ -482,166 +417,53 @@ pub fn run_trial<P: Plant>(
 ) -> Result<AdaptReport, LabError> {
     let bounds = GaitBounds::for_robot(robot);
     spec.validate(&bounds)?;
-    let mut cpg = TripodCpg::new(robot, spec.initial, bounds)?;
-    let mut controller = Controller::new(controller_config(robot), &cpg, robot.num_legs())?;
-
-    // Settle, standing in the gait's start pose.
-    settle(plant, &cpg, spec.settle_s, observer)?;
-    let t0 = plant.time_s();
-
-    let n_init = i64::from(spec.initial_cycles);
-    let n_after = i64::from(spec.adapted_cycles);
-    let mut state = State::Initial;
-    let mut trajectory = Vec::new();
-    let mut failure: Option<LabError> = None;
-    let mut initial_window: Option<WindowMeans> = None;
-    let mut adapted_window: Option<(i64, WindowMeans)> = None;
-    let mut torque_weights = None;
-    let mut adapt_cycles = 0u32;
-    let mut convergence_time_s = None;
-    let mut adaptation_time_s = 0.0;
-    let mut converged = false;
-    let mut events: Vec<(String, u32)> = Vec::new();
-    let mut adapted_params = spec.initial;
+    let mut trial = Trial::new(plant, robot, spec.initial, spec.control_period_s, observer)?;
+    trial.settle(spec.settle_s)?;
     let max_s = spec.max_duration_s();
-    let period = spec.control_period_s;
-
-    let mut on_tick = |cpg: &mut TripodCpg, now_s: f64, t: &Telemetry| -> ControlFlow<()> {
-        // The CPG has advanced to `now_s`: these are the goals the loop sends at `now_s`, at
-        // the start of the next tick.
-        observer.tick(now_s, &tick_goals(cpg, now_s), t);
-        observer.gait_phase(now_s, cpg);
-        progress(((now_s - t0) / max_s).clamp(0.0, 1.0));
-        let records = match controller.on_tick(cpg, now_s, t) {
-            Ok(r) => r,
-            Err(e) => {
-                failure = Some(e.into());
-                return ControlFlow::Break(());
-            }
-        };
-        for r in records {
-            let stage = match state {
-                State::Initial => Stage::Initial,
-                State::Adapting { .. } if r.update.is_some() => Stage::Adapt,
-                State::Adapting { .. } => Stage::Initial,
-                State::Adapted { .. } => Stage::Adapted,
-            };
-            observer.cycle(&r, stage);
-            trajectory.push(TrajectoryPoint::of(&r, stage));
-            match state {
-                State::Initial if r.cycle >= n_init => {
-                    let Some(w) = controller.window_means(1, n_init + 1) else {
-                        failure = Some(LabError::NoGroundTruth);
-                        return ControlFlow::Break(());
-                    };
-                    initial_window = Some(w);
-                    let objective = match spec.objective {
-                        ObjectiveKind::Cot => Objective::Cot,
-                        ObjectiveKind::Torque => {
-                            let w = torque_weights_of(&trajectory);
-                            torque_weights = Some(w);
-                            Objective::Torque { weights: w }
-                        }
-                    };
-                    let cfg = ekf_config(&bounds, objective).and_then(|mut c| {
-                        for (k, v) in &spec.ekf_overrides {
-                            apply_ekf_override(&mut c, k, *v)?;
-                        }
-                        Ok(c)
-                    });
-                    let cfg = match cfg {
-                        Ok(c) => c,
-                        Err(e) => {
-                            failure = Some(e);
-                            return ControlFlow::Break(());
-                        }
-                    };
-                    if let Err(e) = controller.start_adapting(cfg, cpg) {
-                        failure = Some(e.into());
-                        return ControlFlow::Break(());
-                    }
-                    state = State::Adapting { started_s: now_s };
-                }
-                State::Adapting { started_s } => {
-                    let Some(u) = r.update else { continue };
-                    adapt_cycles += 1;
-                    count_events(&mut events, &u.events);
-                    if u.converged && convergence_time_s.is_none() {
-                        convergence_time_s = Some(now_s - started_s);
-                    }
-                    let done_converged =
-                        u.converged_at_cycle.is_some() && adapt_cycles >= spec.min_adapt_cycles;
-                    if done_converged || adapt_cycles >= spec.max_adapt_cycles {
-                        converged = u.converged_at_cycle.is_some();
-                        adaptation_time_s = now_s - started_s;
-                        adapted_params = GaitParams {
-                            leg_height_m: (u.nominal_mm[0] * 1e-3)
-                                .clamp(bounds.leg_height_m[0], bounds.leg_height_m[1]),
-                            stride_m: (u.nominal_mm[1] * 1e-3)
-                                .clamp(bounds.stride_m[0], bounds.stride_m[1]),
-                            frequency_hz: spec.initial.frequency_hz,
-                        };
-                        match controller.walk_fixed(adapted_params, cpg) {
-                            // One cycle of transition before the window.
-                            Ok(first) => state = State::Adapted { from: first + 1 },
-                            Err(e) => {
-                                failure = Some(e.into());
-                                return ControlFlow::Break(());
-                            }
-                        }
-                    }
-                }
-                State::Adapted { from } if r.cycle >= from + n_after - 1 => {
-                    match controller.window_means(from, from + n_after) {
-                        Some(w) => adapted_window = Some((from, w)),
-                        None => failure = Some(LabError::NoGroundTruth),
-                    }
-                    return ControlFlow::Break(());
-                }
-                _ => {}
-            }
-        }
-        ControlFlow::Continue(())
+    let mut stages = AdaptStages {
+        spec,
+        bounds,
+        progress: &mut progress,
+        start_s: trial.plant().time_s(),
+        max_s,
+        state: State::Initial,
+        trajectory: Vec::new(),
+        initial_window: None,
+        adapted_window: None,
+        torque_weights: None,
+        adapt_cycles: 0,
+        convergence_time_s: None,
+        adaptation_time_s: 0.0,
+        converged: false,
+        events: Vec::new(),
+        adapted_params: spec.initial,
     };
-    drive_until(plant, &mut cpg, period, max_s - spec.settle_s, &mut on_tick)
-        .map_err(|e| LabError::Plant(e.to_string()))?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    progress(1.0);
-    let (Some(init), Some((from, after))) = (initial_window, adapted_window) else {
+    trial.run(max_s - spec.settle_s, &mut stages)?;
+    (stages.progress)(1.0);
+    let (Some(init), Some((from, after))) = (stages.initial_window, stages.adapted_window) else {
         return Err(LabError::Incomplete {
             max_duration_s: max_s,
         });
     };
-    let mass = robot.total_mass();
-    let volt = robot.servo.supply_voltage;
-    let window = |cycles: [i64; 2], p: &GaitParams, w: &WindowMeans| WindowReport {
-        cycles,
-        leg_height_mm: p.leg_height_m * 1e3,
-        stride_mm: p.stride_m * 1e3,
-        current_a: w.current_a,
-        speed_mps: w.speed_m_per_s,
-        cost_of_transport: terrastride_core::cot::cost_of_transport(
-            volt,
-            w.current_a,
-            mass,
-            w.speed_m_per_s,
-        )
-        .unwrap_or(f64::INFINITY),
-    };
+    let n_init = i64::from(spec.initial_cycles);
+    let n_after = i64::from(spec.adapted_cycles);
     Ok(AdaptReport {
         objective: spec.objective,
-        initial: window([1, n_init + 1], &spec.initial, &init),
-        adapted: window([from, from + n_after], &adapted_params, &after),
+        initial: WindowReport::new(robot, [1, n_init + 1], &spec.initial, &init),
+        adapted: WindowReport::new(
+            robot,
+            [from, from + n_after],
+            &stages.adapted_params,
+            &after,
+        ),
         percent_cot: percent_cost_of_transport(init, after).unwrap_or(f64::INFINITY),
-        converged,
-        convergence_time_s,
-        adapt_cycles,
-        adaptation_time_s,
-        filter_events: events,
-        trajectory,
-        torque_weights,
+        converged: stages.converged,
+        convergence_time_s: stages.convergence_time_s,
+        adapt_cycles: stages.adapt_cycles,
+        adaptation_time_s: stages.adaptation_time_s,
+        filter_events: stages.events,
+        trajectory: stages.trajectory,
+        torque_weights: stages.torque_weights,
     })
 }
 
@@ -650,7 +472,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn issue2_dither_centre_override_selects_the_rule_and_rejects_other_values() {
+    fn dither_centre_override_selects_the_rule_and_rejects_other_values() {
         let bounds = GaitBounds {
             leg_height_m: [0.02, 0.05],
             stride_m: [0.02, 0.24],

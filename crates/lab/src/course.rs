@@ -17,15 +17,16 @@ use std::ops::ControlFlow;
 
 use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::Characteristic;
-use terrastride_core::dual_ekf::Objective;
-use terrastride_gait::controller::Controller;
-use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
+use terrastride_core::dual_ekf::{DualEkfConfig, Objective};
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::plant::Plant;
 use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
-use crate::adapt::{controller_config, ekf_config};
+use crate::adapt::ekf_config;
+use crate::trial::{DEFAULT_CONTROL_PERIOD_S, GaitControl, NoObserver, Stage, Stages, Tick, Trial};
 
 /// A course walk with adaptation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -44,11 +45,25 @@ pub struct CourseSpec {
     pub threshold_log: f64,
     /// Plant time limit, s.
     pub max_duration_s: f64,
+    /// Standing time before walking, s.
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+    /// Controller period, s.
+    #[serde(default = "default_control_period_s")]
+    pub control_period_s: f64,
+}
+
+fn default_settle_s() -> f64 {
+    0.5
+}
+
+fn default_control_period_s() -> f64 {
+    DEFAULT_CONTROL_PERIOD_S
 }
 
 impl Default for CourseSpec {
     /// concrete → grass → mulch, 7 m patches, initial L_H 35 mm, S_L 80 mm; baseline 8
-    /// cycles; threshold max(4σ, 0.2); at most 200 s.
+    /// cycles; threshold max(4σ, 0.2); at most 200 s; 0.5 s standing first; 100 Hz control.
     fn default() -> Self {
         CourseSpec {
             patches: vec!["concrete".into(), "grass".into(), "mulch".into()],
@@ -62,6 +77,8 @@ impl Default for CourseSpec {
             threshold_sd: 4.0,
             threshold_log: 0.2,
             max_duration_s: 200.0,
+            settle_s: default_settle_s(),
+            control_period_s: DEFAULT_CONTROL_PERIOD_S,
         }
     }
 }
@@ -162,22 +179,122 @@ impl Baseline {
     }
 }
 
-/// The course as a terrain: patch `i` starts at `i · patch_m`.
-pub fn course(spec: &CourseSpec) -> Result<Terrain, LabError> {
+/// A course of built-in terrains `names`, `patch_m` each along world x: patch `i` starts at
+/// `i · patch_m` (the first extends behind the start), named `a → b → c`.
+pub fn course_terrain<S: AsRef<str>>(names: &[S], patch_m: f64) -> Result<Terrain, LabError> {
     let mut patches = Vec::new();
-    for (i, n) in spec.patches.iter().enumerate() {
-        let s = Terrain::builtin(n)?.patches[0].1;
+    for (i, n) in names.iter().enumerate() {
+        let s = Terrain::builtin(n.as_ref())?.patches[0].1;
         let start = if i == 0 {
             f64::NEG_INFINITY
         } else {
-            spec.patch_m * i as f64
+            patch_m * i as f64
         };
         patches.push((start, s));
     }
+    let names: Vec<&str> = names.iter().map(AsRef::as_ref).collect();
     Ok(Terrain {
-        name: spec.patches.join(" → "),
+        name: names.join(" → "),
         patches,
     })
+}
+
+/// The course of `spec` as a terrain.
+pub fn course(spec: &CourseSpec) -> Result<Terrain, LabError> {
+    course_terrain(&spec.patches, spec.patch_m)
+}
+
+/// The stage logic of a course walk: patches entered, convergence, detection, restarts.
+struct CourseStages<'s> {
+    spec: &'s CourseSpec,
+    ekf: DualEkfConfig,
+    patches: Vec<PatchReport>,
+    detections: Vec<Detection>,
+    trajectory: Vec<CoursePoint>,
+    /// Body x at the last ground truth, m.
+    x: f64,
+    /// The patch the body is on.
+    patch: usize,
+    baseline: Option<Baseline>,
+    /// The patch the current adaptation is for (the last detected change).
+    adapting_for: usize,
+}
+
+impl Stages for CourseStages<'_> {
+    fn tick(&mut self, tick: &Tick<'_>) -> ControlFlow<()> {
+        if let Some(g) = tick.telemetry.ground_truth.last() {
+            self.x = g.body_position_in_world_m[0];
+        }
+        let last = self.spec.patches.len() - 1;
+        self.patch = ((self.x / self.spec.patch_m).floor().max(0.0) as usize).min(last);
+        if self.patches[self.patch].entered_s.is_none() {
+            self.patches[self.patch].entered_s = Some(tick.now_s);
+        }
+        ControlFlow::Continue(())
+    }
+
+    fn cycle(
+        &mut self,
+        gait: &mut GaitControl<'_>,
+        r: &CycleRecord,
+        _: Stage,
+    ) -> Result<ControlFlow<()>, LabError> {
+        let now = gait.now_s();
+        let value = |c| r.characteristics.robot.get(c).map(|e| e.value);
+        let (res, sink) = (
+            value(Characteristic::Resistance),
+            value(Characteristic::Sinkage),
+        );
+        self.trajectory.push(CoursePoint {
+            time_s: now,
+            body_x_m: self.x,
+            leg_height_mm: r.walked.leg_height_m * 1e3,
+            stride_mm: r.walked.stride_m * 1e3,
+            resistance: res,
+            sinkage: sink,
+        });
+        let current = &mut self.patches[self.adapting_for];
+        if let Some(u) = &r.update
+            && u.converged
+            && current.converged_s.is_none()
+        {
+            current.converged_s = Some(now);
+            current.adapted_mm = Some([u.nominal_mm[0], u.nominal_mm[1]]);
+            self.baseline = Some(Baseline::default());
+        }
+        if let (Some(b), Some(res), Some(sink)) = (self.baseline.as_mut(), res, sink)
+            && res > 0.0
+            && sink > 0.0
+            && b.test(
+                [res.ln(), sink.ln()],
+                self.spec.baseline_cycles,
+                self.spec.threshold_sd,
+                self.spec.threshold_log,
+            )
+        {
+            self.detections.push(Detection {
+                time_s: now,
+                body_x_m: self.x,
+                patch: self.patch,
+            });
+            if self.patch > self.adapting_for && self.patches[self.patch].detected_s.is_none() {
+                self.patches[self.patch].detected_s = Some(now);
+                self.adapting_for = self.patch;
+            }
+            self.baseline = None;
+            gait.start_adapting(self.ekf.clone())?;
+        }
+        Ok(ControlFlow::Continue(()))
+    }
+
+    fn end_of_tick(&mut self, _: f64) -> ControlFlow<()> {
+        let last = self.spec.patches.len() - 1;
+        if self.patch == last && self.patches[last].converged_s.is_some() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
 }
 
 /// Walk the course on `plant` with the `cot` objective, detecting changes and re-adapting.
@@ -194,128 +311,46 @@ pub fn run_course<P: Plant>(
         });
     }
     let bounds = GaitBounds::for_robot(robot);
-    let mut cpg = TripodCpg::new(robot, spec.initial, bounds)?;
-    let mut controller = Controller::new(controller_config(robot), &cpg, robot.num_legs())?;
-    let cfg = ekf_config(&bounds, Objective::Cot)?;
-    let mut t = Telemetry::default();
-    let goals = JointGoals {
-        time_s: 0.0,
-        positions_rad: cpg.joint_goals()?,
-    };
-    let pe = |e: P::Error| LabError::Plant(e.to_string());
-    plant.send_goals(&goals).map_err(pe)?;
-    plant.receive(plant.time_s() + 0.5, &mut t).map_err(pe)?;
-    controller.start_adapting(cfg.clone(), &cpg)?;
-    let mut patches: Vec<PatchReport> = spec
-        .patches
-        .iter()
-        .enumerate()
-        .map(|(i, n)| PatchReport {
-            terrain: n.clone(),
-            entered_s: (i == 0).then_some(0.0),
-            detected_s: None,
-            converged_s: None,
-            adapted_mm: None,
-        })
-        .collect();
-    let mut detections = Vec::new();
-    let mut trajectory = Vec::new();
-    let mut x = 0.0;
-    let mut baseline: Option<Baseline> = None;
-    let mut failure = None;
-    // The patch the current adaptation is for (the last detected change).
-    let mut adapting_for = 0usize;
-    drive_until(
+    let ekf = ekf_config(&bounds, Objective::Cot)?;
+    let mut observer = NoObserver;
+    let mut trial = Trial::new(
         plant,
-        &mut cpg,
-        0.01,
-        spec.max_duration_s,
-        |cpg, now, tel| {
-            if let Some(g) = tel.ground_truth.last() {
-                x = g.body_position_in_world_m[0];
-            }
-            let patch = ((x / spec.patch_m).floor().max(0.0) as usize).min(spec.patches.len() - 1);
-            if patches[patch].entered_s.is_none() {
-                patches[patch].entered_s = Some(now);
-            }
-            let records = match controller.on_tick(cpg, now, tel) {
-                Ok(r) => r,
-                Err(e) => {
-                    failure = Some(LabError::from(e));
-                    return ControlFlow::Break(());
-                }
-            };
-            for r in records {
-                let res = r
-                    .characteristics
-                    .robot
-                    .get(Characteristic::Resistance)
-                    .map(|e| e.value);
-                let sink = r
-                    .characteristics
-                    .robot
-                    .get(Characteristic::Sinkage)
-                    .map(|e| e.value);
-                trajectory.push(CoursePoint {
-                    time_s: now,
-                    body_x_m: x,
-                    leg_height_mm: r.walked.leg_height_m * 1e3,
-                    stride_mm: r.walked.stride_m * 1e3,
-                    resistance: res,
-                    sinkage: sink,
-                });
-                if let Some(u) = &r.update
-                    && u.converged
-                    && patches[adapting_for].converged_s.is_none()
-                {
-                    patches[adapting_for].converged_s = Some(now);
-                    patches[adapting_for].adapted_mm = Some([u.nominal_mm[0], u.nominal_mm[1]]);
-                    baseline = Some(Baseline::default());
-                }
-                if let (Some(b), Some(res), Some(sink)) = (baseline.as_mut(), res, sink)
-                    && res > 0.0
-                    && sink > 0.0
-                    && b.test(
-                        [res.ln(), sink.ln()],
-                        spec.baseline_cycles,
-                        spec.threshold_sd,
-                        spec.threshold_log,
-                    )
-                {
-                    detections.push(Detection {
-                        time_s: now,
-                        body_x_m: x,
-                        patch,
-                    });
-                    if patch > adapting_for && patches[patch].detected_s.is_none() {
-                        patches[patch].detected_s = Some(now);
-                        adapting_for = patch;
-                    }
-                    baseline = None;
-                    if let Err(e) = controller.start_adapting(cfg.clone(), cpg) {
-                        failure = Some(e.into());
-                        return ControlFlow::Break(());
-                    }
-                }
-            }
-            let last = spec.patches.len() - 1;
-            if patch == last && patches[last].converged_s.is_some() {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        },
-    )
-    .map_err(|e| LabError::Plant(e.to_string()))?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
+        robot,
+        spec.initial,
+        spec.control_period_s,
+        &mut observer,
+    )?;
+    trial.settle(spec.settle_s)?;
+    trial.start_adapting(ekf.clone())?;
+    let mut stages = CourseStages {
+        spec,
+        ekf,
+        patches: spec
+            .patches
+            .iter()
+            .enumerate()
+            .map(|(i, n)| PatchReport {
+                terrain: n.clone(),
+                entered_s: (i == 0).then_some(0.0),
+                detected_s: None,
+                converged_s: None,
+                adapted_mm: None,
+            })
+            .collect(),
+        detections: Vec::new(),
+        trajectory: Vec::new(),
+        x: 0.0,
+        patch: 0,
+        baseline: None,
+        adapting_for: 0,
+    };
+    trial.run(spec.max_duration_s, &mut stages)?;
     Ok(CourseReport {
         spec: spec.clone(),
         seed,
-        patches,
-        detections,
-        trajectory,
+        patches: stages.patches,
+        detections: stages.detections,
+        trajectory: stages.trajectory,
     })
 }
 

@@ -7,17 +7,61 @@ use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
-use crate::adapt::{NoObserver, TrialObserver};
-use crate::fixed::{FixedReport, walk_fixed};
+use crate::fixed::{FixedReport, FixedWalk, walk_fixed};
 use crate::sim::hexapod;
+use crate::trial::{DEFAULT_CONTROL_PERIOD_S, NoObserver, TrialObserver};
 
-/// Terrain class of the paper (§4.2): concrete and carpet are even, grass and mulch uneven.
-pub fn terrain_class(name: &str) -> &'static str {
-    match name {
-        "grass" | "mulch" => "uneven",
-        _ => "even",
+/// The paper's two classes of terrain (§4.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TerrainClass {
+    /// Flat ground (the paper's concrete and carpet).
+    Even,
+    /// Ground with relief: a height field or holes (the paper's grass and mulch).
+    Uneven,
+}
+
+impl TerrainClass {
+    /// The class of `terrain`: uneven when any patch has relief (a height field of non-zero
+    /// amplitude, or holes), even otherwise. Loose or vegetated layers do not count: they
+    /// drag on the feet, but the ground under them is flat.
+    pub fn of(terrain: &Terrain) -> Self {
+        let uneven = terrain.patches.iter().any(|(_, s)| {
+            s.relief
+                .is_some_and(|r| r.amplitude > 0.0 || (r.hole_density > 0.0 && r.hole_depth > 0.0))
+        });
+        if uneven {
+            TerrainClass::Uneven
+        } else {
+            TerrainClass::Even
+        }
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            TerrainClass::Even => "even",
+            TerrainClass::Uneven => "uneven",
+        }
     }
 }
+
+/// Hooks of a sweep of trials (the characterisation): each trial runs on a fresh plant whose
+/// time starts again at 0, between [`SweepObserver::begin_trial`] and
+/// [`SweepObserver::end_trial`], and every tick and cycle of it is shown as to a
+/// [`TrialObserver`].
+pub trait SweepObserver: TrialObserver {
+    /// A trial of the sweep starts (on a fresh plant).
+    fn begin_trial(&mut self, trial: &TrialStart) {
+        let _ = trial;
+    }
+    /// A trial of the sweep ended with this measurement.
+    fn end_trial(&mut self, trial: &SweepTrial) {
+        let _ = trial;
+    }
+}
+
+impl SweepObserver for NoObserver {}
 
 /// What the characterisation sweep walks.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -140,8 +184,8 @@ pub fn classify_trend(values: &[f64], threshold: f64) -> Option<Trend> {
 pub struct CharacteriseReport {
     /// Terrain.
     pub terrain: String,
-    /// Class (even / uneven).
-    pub class: String,
+    /// Class (even / uneven), from the terrain's relief.
+    pub class: TerrainClass,
     /// Seed.
     pub seed: u64,
     /// What was walked.
@@ -202,40 +246,41 @@ pub fn sweep_trials(spec: &CharacteriseSpec) -> Vec<(Sweep, f64, GaitParams)> {
 
 /// Standing time before a measured fixed gait, s.
 pub const MEASURE_SETTLE_S: f64 = 0.5;
-/// The window of a measured fixed gait starts at this reference cycle (cycle 1, the start
-/// from standing, is skipped).
+/// The window of a measured fixed gait starts at this reference cycle (cycle 0 starts from
+/// standing and cycle 1 still carries its transient; both are skipped).
 pub const MEASURE_FIRST_CYCLE: u32 = 2;
 
-/// One fixed-gait measurement on the simulator: [`MEASURE_SETTLE_S`] settling, the window
-/// from cycle [`MEASURE_FIRST_CYCLE`].
+/// The fixed walk of one measured gait: [`MEASURE_SETTLE_S`] settling, `cycles` cycles from
+/// cycle [`MEASURE_FIRST_CYCLE`], the default control period.
+pub fn measured_walk(params: GaitParams, cycles: u32) -> FixedWalk {
+    FixedWalk::new(params, MEASURE_SETTLE_S, MEASURE_FIRST_CYCLE, cycles)
+}
+
+/// One fixed-gait measurement on the simulator ([`measured_walk`]).
 pub fn measure_gait(
     terrain: &Terrain,
     seed: u64,
     params: GaitParams,
     cycles: u32,
 ) -> Result<FixedReport, LabError> {
-    measure_gait_observed(terrain, seed, params, cycles, &mut NoObserver)
+    measure_gait_observed(
+        terrain,
+        seed,
+        &measured_walk(params, cycles),
+        &mut NoObserver,
+    )
 }
 
-/// [`measure_gait`], watched by `observer`.
+/// One fixed walk on a fresh simulator, watched by `observer`.
 pub fn measure_gait_observed(
     terrain: &Terrain,
     seed: u64,
-    params: GaitParams,
-    cycles: u32,
+    walk: &FixedWalk,
     observer: &mut dyn TrialObserver,
 ) -> Result<FixedReport, LabError> {
     let robot = RobotDescription::phantomx();
     let mut plant = hexapod(terrain.clone(), seed)?;
-    walk_fixed(
-        &mut plant,
-        &robot,
-        params,
-        MEASURE_SETTLE_S,
-        MEASURE_FIRST_CYCLE,
-        cycles,
-        observer,
-    )
+    walk_fixed(&mut plant, &robot, walk, observer)
 }
 
 /// A trial of a sweep as it starts: which one, and how it is walked and measured (what a
@@ -258,23 +303,54 @@ pub struct TrialStart {
     pub first_cycle: u32,
     /// Cycles in the window.
     pub cycles: u32,
+    /// Controller period, s.
+    #[serde(default = "default_control_period_s")]
+    pub control_period_s: f64,
+}
+
+fn default_control_period_s() -> f64 {
+    DEFAULT_CONTROL_PERIOD_S
+}
+
+impl TrialStart {
+    /// The fixed walk this trial is.
+    pub fn walk(&self) -> FixedWalk {
+        FixedWalk {
+            params: self.params,
+            settle_s: self.settle_s,
+            first_cycle: self.first_cycle,
+            cycles: self.cycles,
+            control_period_s: self.control_period_s,
+        }
+    }
 }
 
 /// Assemble a report from trials run in `sweep_trials` order.
 pub fn characterise_report(
     terrain: &str,
+    class: TerrainClass,
     seed: u64,
     spec: &CharacteriseSpec,
     trials: Vec<SweepTrial>,
 ) -> CharacteriseReport {
     CharacteriseReport {
         terrain: terrain.to_string(),
-        class: terrain_class(terrain).to_string(),
+        class,
         seed,
         spec: spec.clone(),
         trends: trends_of(&trials),
         trials,
     }
+}
+
+/// [`characterise_report`] for trials walked on `terrain`.
+fn report_on(
+    terrain: &Terrain,
+    seed: u64,
+    spec: &CharacteriseSpec,
+    trials: Vec<SweepTrial>,
+) -> CharacteriseReport {
+    characterise_report(&terrain.name, TerrainClass::of(terrain), seed, spec, trials)
 }
 
 /// One point of the optimum search.
@@ -392,35 +468,38 @@ pub fn characterise_on_terrain(
             })
         })
         .collect::<Result<_, LabError>>()?;
-    Ok(characterise_report(&terrain.name, seed, spec, trials))
+    Ok(report_on(terrain, seed, spec, trials))
 }
 
 /// The characterisation sweep of `spec` on `terrain` with every trial watched by `observer`:
 /// the trials run one after another in [`sweep_trials`] order (so a recording holds them in
-/// that order, whatever the thread count), each between [`TrialObserver::begin_trial`] and
-/// [`TrialObserver::end_trial`]. Each trial is a fresh seeded simulator, so the report equals
+/// that order, whatever the thread count), each between [`SweepObserver::begin_trial`] and
+/// [`SweepObserver::end_trial`]. Each trial is a fresh seeded simulator, so the report equals
 /// [`characterise_on_terrain`]'s.
 pub fn characterise_observed(
     terrain: &Terrain,
     seed: u64,
     spec: &CharacteriseSpec,
-    observer: &mut dyn TrialObserver,
+    observer: &mut dyn SweepObserver,
     progress: &dyn Fn(),
 ) -> Result<CharacteriseReport, LabError> {
     let plan = sweep_trials(spec);
     let mut trials = Vec::with_capacity(plan.len());
     for (index, &(sweep, value_mm, params)) in plan.iter().enumerate() {
-        observer.begin_trial(&TrialStart {
+        let walk = measured_walk(params, spec.cycles);
+        let start = TrialStart {
             index: index as u32,
             count: plan.len() as u32,
             sweep,
             value_mm,
             params,
-            settle_s: MEASURE_SETTLE_S,
-            first_cycle: MEASURE_FIRST_CYCLE,
-            cycles: spec.cycles,
-        });
-        let report = measure_gait_observed(terrain, seed, params, spec.cycles, observer)?;
+            settle_s: walk.settle_s,
+            first_cycle: walk.first_cycle,
+            cycles: walk.cycles,
+            control_period_s: walk.control_period_s,
+        };
+        observer.begin_trial(&start);
+        let report = measure_gait_observed(terrain, seed, &walk, observer)?;
         let trial = SweepTrial {
             sweep,
             value_mm,
@@ -430,7 +509,7 @@ pub fn characterise_observed(
         progress();
         trials.push(trial);
     }
-    Ok(characterise_report(&terrain.name, seed, spec, trials))
+    Ok(report_on(terrain, seed, spec, trials))
 }
 
 /// The optimum search on `terrain`: [`optimum_grid`], then [`optimum_refinement`] around its

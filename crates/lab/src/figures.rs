@@ -1,13 +1,17 @@
 //! Figures as data, drawn with `plotters` to SVG and PNG.
 //!
 //! A [`Figure`] is a grid of [`Panel`]s, each a set of labelled [`Series`] with axis labels
-//! that carry units. Text is set in DejaVu Sans, embedded (the `dejavu` crate) and registered
-//! with plotters' pure-Rust `ab_glyph` renderer, so drawing needs no system fonts.
+//! that carry units. The style (palette, embedded DejaVu Sans, padded axis ranges) is the one
+//! every terrastride plot shares ([`terrastride_logs::plot`]), so drawing needs no system
+//! fonts.
 
 use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use terrastride_logs::plot::{
+    DrawError, PALETTE, PlotFailure, draw_error, padded_range, register_fonts,
+};
 
 /// How a series is drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -59,60 +63,27 @@ pub struct Figure {
 
 /// Why a figure could not be drawn.
 #[derive(Debug, thiserror::Error)]
-#[error("figure {name}: {message}")]
+#[error("figure {name}")]
 pub struct FigureError {
     /// Figure name.
     pub name: String,
     /// What failed.
-    pub message: String,
+    #[source]
+    pub source: PlotFailure,
 }
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(140, 86, 75),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(23, 190, 207),
-    RGBColor(127, 127, 127),
-];
-
-fn register_fonts() {
-    use std::sync::Once;
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        // Embedded and valid; a failure would only mean text is not drawn.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
-    });
-}
-
+/// Axis range of a panel: 5 % padding.
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    if hi - lo < 1e-12 * hi.abs().max(1.0) {
-        let pad = 0.05 * hi.abs().max(1e-3);
-        return (lo - pad, hi + pad);
-    }
-    let pad = 0.05 * (hi - lo);
-    (lo - pad, hi + pad)
+    padded_range(values, 0.05)
 }
 
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
-) -> Result<(), String> {
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
     let pts = || panel.series.iter().flat_map(|s| s.points.iter());
     let (x0, x1) = range(pts().map(|p| p.0));
     let (y0, y1) = range(pts().map(|p| p.1));
@@ -122,7 +93,7 @@ fn draw_panel<DB: DrawingBackend>(
         .x_label_area_size(42)
         .y_label_area_size(64)
         .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| e.to_string())?;
+        .map_err(draw_error)?;
     chart
         .configure_mesh()
         .x_desc(&panel.x_label)
@@ -131,7 +102,7 @@ fn draw_panel<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 15))
         .light_line_style(WHITE.mix(0.0))
         .draw()
-        .map_err(|e| e.to_string())?;
+        .map_err(draw_error)?;
     for s in &panel.series {
         let color = PALETTE[s.color % PALETTE.len()];
         let data: Vec<(f64, f64)> = s
@@ -143,13 +114,13 @@ fn draw_panel<DB: DrawingBackend>(
         let anno = match s.kind {
             SeriesKind::Line => chart
                 .draw_series(LineSeries::new(data, color.stroke_width(2)))
-                .map_err(|e| e.to_string())?,
+                .map_err(draw_error)?,
             SeriesKind::Scatter => chart
                 .draw_series(
                     data.into_iter()
                         .map(|p| Circle::new(p, 2, color.mix(0.6).filled())),
                 )
-                .map_err(|e| e.to_string())?,
+                .map_err(draw_error)?,
         };
         anno.label(s.label.clone()).legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
@@ -163,7 +134,7 @@ fn draw_panel<DB: DrawingBackend>(
             .label_font(("sans-serif", 14))
             .position(SeriesLabelPosition::UpperRight)
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(draw_error)?;
     }
     Ok(())
 }
@@ -171,13 +142,16 @@ fn draw_panel<DB: DrawingBackend>(
 fn draw_figure<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     fig: &Figure,
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(draw_error)?;
     let areas = root.split_evenly(fig.grid);
     for (area, panel) in areas.iter().zip(&fig.panels) {
         draw_panel(area, panel)?;
     }
-    root.present().map_err(|e| e.to_string())
+    root.present().map_err(draw_error)
 }
 
 /// Pixel size of a figure: 640 × 400 per panel.
@@ -187,15 +161,17 @@ pub fn size_of(fig: &Figure) -> (u32, u32) {
 
 /// Draw `fig` into `dir` as `NAME.svg` and `NAME.png`; returns both paths.
 pub fn write(fig: &Figure, dir: &Path) -> Result<(PathBuf, PathBuf), FigureError> {
-    register_fonts();
-    let err = |message: String| FigureError {
+    let err = |source: PlotFailure| FigureError {
         name: fig.name.clone(),
-        message,
+        source,
     };
+    register_fonts().map_err(err)?;
     let svg = dir.join(format!("{}.svg", fig.name));
     let png = dir.join(format!("{}.png", fig.name));
     let size = size_of(fig);
-    draw_figure(SVGBackend::new(&svg, size).into_drawing_area(), fig).map_err(err)?;
-    draw_figure(BitMapBackend::new(&png, size).into_drawing_area(), fig).map_err(err)?;
+    draw_figure(SVGBackend::new(&svg, size).into_drawing_area(), fig)
+        .map_err(|e| err(PlotFailure::Draw(e)))?;
+    draw_figure(BitMapBackend::new(&png, size).into_drawing_area(), fig)
+        .map_err(|e| err(PlotFailure::Draw(e)))?;
     Ok((svg, png))
 }

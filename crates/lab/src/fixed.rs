@@ -1,24 +1,61 @@
-//! Fixed-gait walks measured the way the adaptation trial measures its windows, and the
-//! experiments built on them: the §4.2 characterisation sweep and the optimum fixed gait.
+//! Fixed-gait walks measured the way the adaptation trial measures its windows: what the
+//! §4.2 characterisation sweep and the optimum search ([`crate::experiments`]) are made of.
 //!
-//! Every fixed walk settles, walks `skip_cycles` cycles (the start from standing), then
-//! measures `cycles` whole reference cycles through the same [`Controller`] the adapter uses:
-//! per-cycle characteristics, and over the window the mean current, ground-truth speed and
-//! c_T (Eq. 2). So the optimum's c_T and the adapted window's c_T are the same measurement.
+//! Every fixed walk ([`FixedWalk`]) settles, walks up to its first measured cycle (cycle 0
+//! starts from standing), then measures `cycles` whole reference cycles through the trial
+//! kernel ([`crate::trial`]) the adapter uses: per-cycle characteristics, and over the window
+//! the mean current, ground-truth speed and c_T (Eq. 2). So the optimum's c_T and the adapted
+//! window's c_T are the same measurement.
 
 use std::ops::ControlFlow;
 
 use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
-use terrastride_gait::controller::Controller;
-use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{Plant, drive_until};
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::GaitParams;
+use terrastride_gait::plant::Plant;
 use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
-use crate::adapt::{
-    Stage, TrajectoryPoint, TrialObserver, WindowReport, controller_config, settle, tick_goals,
+use crate::trial::{
+    DEFAULT_CONTROL_PERIOD_S, GaitControl, Stage, Stages, TrajectoryPoint, Trial, TrialObserver,
+    WindowReport,
 };
+
+/// A fixed-gait walk and the window it measures.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FixedWalk {
+    /// The gait.
+    pub params: GaitParams,
+    /// Standing time first, s.
+    pub settle_s: f64,
+    /// First reference cycle of the window (at least 1: cycle 0 starts from standing).
+    pub first_cycle: u32,
+    /// Cycles in the window (at least 2).
+    pub cycles: u32,
+    /// Controller period, s.
+    pub control_period_s: f64,
+}
+
+impl FixedWalk {
+    /// `cycles` cycles of `params` from cycle `first_cycle`, after `settle_s` standing, at the
+    /// default control period.
+    pub fn new(params: GaitParams, settle_s: f64, first_cycle: u32, cycles: u32) -> Self {
+        FixedWalk {
+            params,
+            settle_s,
+            first_cycle,
+            cycles,
+            control_period_s: DEFAULT_CONTROL_PERIOD_S,
+        }
+    }
+
+    /// The window's reference cycles `[from, to)`.
+    pub fn window(&self) -> [i64; 2] {
+        let from = i64::from(self.first_cycle.max(1));
+        [from, from + i64::from(self.cycles)]
+    }
+}
 
 /// A fixed-gait walk's measurement.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,75 +82,70 @@ pub struct Summary {
     pub samples: u64,
 }
 
-/// Walk `params` on `plant` and measure `cycles` cycles after `skip_cycles`, showing every
-/// tick and every cycle (stage `initial`) to `observer` ([`crate::adapt::NoObserver`] for
-/// none).
+/// The stage logic of a fixed walk: collect the window's cycles, stop when it is complete.
+struct FixedStages {
+    window: [i64; 2],
+    points: Vec<TrajectoryPoint>,
+    samples: PerCharacteristic<u64>,
+    done: bool,
+}
+
+impl Stages for FixedStages {
+    fn cycle(
+        &mut self,
+        _: &mut GaitControl<'_>,
+        r: &CycleRecord,
+        stage: Stage,
+    ) -> Result<ControlFlow<()>, LabError> {
+        let [from, to] = self.window;
+        if r.cycle >= from && r.cycle < to {
+            for c in Characteristic::ALL {
+                if let Some(e) = r.characteristics.robot.get(c) {
+                    *self.samples.get_mut(c) += e.samples;
+                }
+            }
+            self.points.push(TrajectoryPoint::of(r, stage));
+        }
+        if r.cycle >= to - 1 {
+            self.done = true;
+            return Ok(ControlFlow::Break(()));
+        }
+        Ok(ControlFlow::Continue(()))
+    }
+}
+
+/// Walk `walk` on `plant` and measure its window, showing every tick and every cycle (stage
+/// `initial`) to `observer` ([`crate::trial::NoObserver`] for none).
 pub fn walk_fixed<P: Plant>(
     plant: &mut P,
     robot: &RobotDescription,
-    params: GaitParams,
-    settle_s: f64,
-    skip_cycles: u32,
-    cycles: u32,
+    walk: &FixedWalk,
     observer: &mut dyn TrialObserver,
 ) -> Result<FixedReport, LabError> {
-    if cycles < 2 {
+    if walk.cycles < 2 {
         return Err(LabError::Spec {
             field: "cycles",
-            reason: format!("a window needs at least 2 cycles, got {cycles}"),
+            reason: format!("a window needs at least 2 cycles, got {}", walk.cycles),
         });
     }
-    let bounds = GaitBounds::for_robot(robot);
-    let mut cpg = TripodCpg::new(robot, params, bounds)?;
-    let mut controller = Controller::new(controller_config(robot), &cpg, robot.num_legs())?;
-    settle(plant, &cpg, settle_s, observer)?;
-    let from = i64::from(skip_cycles.max(1));
-    let to = from + i64::from(cycles);
-    let mut points = Vec::new();
-    let mut samples = PerCharacteristic::from_fn(|_| 0u64);
-    let mut failure = None;
-    let mut done = false;
-    let max_s = f64::from(skip_cycles + cycles + 3) / params.frequency_hz;
-    drive_until(plant, &mut cpg, 0.01, max_s, |cpg, now_s, t| {
-        observer.tick(now_s, &tick_goals(cpg, now_s), t);
-        observer.gait_phase(now_s, cpg);
-        match controller.on_tick(cpg, now_s, t) {
-            Err(e) => {
-                failure = Some(LabError::from(e));
-                ControlFlow::Break(())
-            }
-            Ok(records) => {
-                for r in records {
-                    observer.cycle(&r, Stage::Initial);
-                    if r.cycle >= from && r.cycle < to {
-                        for c in Characteristic::ALL {
-                            if let Some(e) = r.characteristics.robot.get(c) {
-                                *samples.get_mut(c) += e.samples;
-                            }
-                        }
-                        points.push(TrajectoryPoint::of(&r, Stage::Initial));
-                    }
-                    if r.cycle >= to - 1 {
-                        done = true;
-                        return ControlFlow::Break(());
-                    }
-                }
-                ControlFlow::Continue(())
-            }
-        }
-    })
-    .map_err(|e| LabError::Plant(e.to_string()))?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    if !done {
+    let mut trial = Trial::new(plant, robot, walk.params, walk.control_period_s, observer)?;
+    trial.settle(walk.settle_s)?;
+    let [from, to] = walk.window();
+    let mut stages = FixedStages {
+        window: [from, to],
+        points: Vec::new(),
+        samples: PerCharacteristic::from_fn(|_| 0u64),
+        done: false,
+    };
+    let max_s = f64::from(walk.first_cycle + walk.cycles + 3) / walk.params.frequency_hz;
+    trial.run(max_s, &mut stages)?;
+    if !stages.done {
         return Err(LabError::Incomplete {
             max_duration_s: max_s,
         });
     }
-    let w = controller
-        .window_means(from, to)
-        .ok_or(LabError::NoGroundTruth)?;
+    let window = trial.window(from, to, &walk.params)?;
+    let points = stages.points;
     let summary = PerCharacteristic::from_fn(|c| {
         let v: Vec<f64> = points
             .iter()
@@ -123,24 +155,11 @@ pub fn walk_fixed<P: Plant>(
             mean,
             sd,
             cycles: v.len() as u32,
-            samples: *samples.get(c),
+            samples: *stages.samples.get(c),
         })
     });
     Ok(FixedReport {
-        window: WindowReport {
-            cycles: [from, to],
-            leg_height_mm: params.leg_height_m * 1e3,
-            stride_mm: params.stride_m * 1e3,
-            current_a: w.current_a,
-            speed_mps: w.speed_m_per_s,
-            cost_of_transport: terrastride_core::cot::cost_of_transport(
-                robot.servo.supply_voltage,
-                w.current_a,
-                robot.total_mass(),
-                w.speed_m_per_s,
-            )
-            .unwrap_or(f64::INFINITY),
-        },
+        window,
         cycles: points,
         summary,
     })

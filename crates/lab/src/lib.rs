@@ -5,8 +5,18 @@
 //!
 //! | module | what |
 //! | --- | --- |
+//! | [`trial`] | the trial kernel: the one control loop every experiment walks a plant through, observers |
 //! | [`adapt`] | the §4.3 adaptation trial: initial window, Dual EKF adaptation, adapted window, %c_T (Eq. 3) |
-//! | [`sim`] | the same experiments on the simulated PhantomX, by terrain and seed |
+//! | [`fixed`] | a fixed-gait walk measured over a window of whole cycles |
+//! | [`experiments`] | the §4.2 characterisation sweep with its trends, and the optimum fixed gait |
+//! | [`course`] | terrain changes: walk a course of patches, detect each change, re-adapt |
+//! | [`walk`] | a simulated fixed-gait walk with its ground truth: distance, current, c_T, feet |
+//! | [`robot`] | a real robot's run: read the pose, ramp, walk (and adapt), safe stop |
+//! | [`sim`] | the experiments on the simulated PhantomX, by terrain and seed |
+//! | [`csv_log`] | a trial's telemetry and goals as a long-format CSV log |
+//! | [`record`] | MCAP logs and live Foxglove streams of any trial, and their bit-for-bit replay |
+//! | [`reproduce`], [`report`], [`figures`] | the paper's experiments in one run, its report and figures |
+//! | `emulated` | (unix) the simulated robot behind the Dynamixel emulator's bus |
 //!
 //! ```no_run
 //! use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind};
@@ -21,6 +31,9 @@
 
 pub mod adapt;
 pub mod course;
+pub mod csv_log;
+#[cfg(unix)]
+pub mod emulated;
 pub mod experiments;
 pub mod figures;
 pub mod fixed;
@@ -29,6 +42,8 @@ pub mod report;
 pub mod reproduce;
 pub mod robot;
 pub mod sim;
+pub mod trial;
+pub mod walk;
 
 /// Why an experiment could not run.
 #[derive(Debug, thiserror::Error)]
@@ -50,18 +65,32 @@ pub enum LabError {
     /// The Dual EKF configuration.
     #[error(transparent)]
     DualEkf(#[from] terrastride_core::dual_ekf::ConfigError),
-    /// The plant failed.
-    #[error("plant: {0}")]
-    Plant(String),
+    /// The plant failed (the simulator, the servo bus, a replayed log); the source says how.
+    #[error("the plant failed")]
+    Plant(#[source] Box<dyn std::error::Error + Send + Sync + 'static>),
+    /// A servo reported no position while a robot run listened for its start pose.
+    #[error(
+        "servo {id} (leg {leg} {leg_name}, {joint}) reported no position in {listened_s:.1} s \
+         of listening; nothing was moved"
+    )]
+    NoStartPose {
+        /// Servo ID.
+        id: u8,
+        /// Leg index.
+        leg: usize,
+        /// Leg name.
+        leg_name: String,
+        /// Joint role.
+        joint: &'static str,
+        /// Listening time, s.
+        listened_s: f64,
+    },
     /// A terrain could not be loaded.
     #[error(transparent)]
     Terrain(#[from] terrastride_sim::error::TerrainError),
     /// The simulator refused its configuration.
     #[error(transparent)]
     Sim(#[from] terrastride_sim::error::SimError),
-    /// A walk failed.
-    #[error(transparent)]
-    Walk(#[from] terrastride_sim::walk::WalkError),
     /// The plant delivered no ground truth (speed) for a window.
     #[error("the plant delivered no ground-truth pose, so speed and cost of transport are unknown")]
     NoGroundTruth,

@@ -10,10 +10,11 @@ use std::path::{Path, PathBuf};
 
 use terrastride_core::characteristics::Characteristic;
 
-use crate::adapt::{AdaptReport, ObjectiveKind, Stage};
-use crate::experiments::{Sweep, terrain_class};
+use crate::adapt::{AdaptReport, ObjectiveKind};
+use crate::experiments::{Sweep, TerrainClass};
 use crate::figures::{Figure, Panel, Series, SeriesKind};
 use crate::reproduce::ReproduceResults;
+use crate::trial::Stage;
 
 /// A piece of the report.
 #[derive(Clone, Debug, PartialEq)]
@@ -42,24 +43,24 @@ pub const PAPER_TABLE3: [(&str, f64, f64, f64); 4] = [
 pub const PAPER_MAX_CONVERGENCE_S: f64 = 42.92;
 
 /// The paper's Table 2 (§5.1): (class, sweep, observed outcome).
-pub const PAPER_TABLE2: [(&str, Sweep, &str); 4] = [
+pub const PAPER_TABLE2: [(TerrainClass, Sweep, &str); 4] = [
     (
-        "even",
+        TerrainClass::Even,
         Sweep::LegHeight,
         "Initial decrease in resistance followed by linear increase. Increase in slip negligible.",
     ),
     (
-        "even",
+        TerrainClass::Even,
         Sweep::Stride,
         "Resistance and slip values increase linearly.",
     ),
     (
-        "uneven",
+        TerrainClass::Uneven,
         Sweep::LegHeight,
         "Initial negligible difference in resistance, increasing linearly thereafter. Linearly increasing slip.",
     ),
     (
-        "uneven",
+        TerrainClass::Uneven,
         Sweep::Stride,
         "Resistance and slip values increase linearly. Increase in slip at high stride lengths.",
     ),
@@ -324,11 +325,7 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
     ));
     let mut rows = Vec::new();
     for &(class, sweep, paper) in &PAPER_TABLE2 {
-        for c in results
-            .characterise
-            .iter()
-            .filter(|c| terrain_class(&c.terrain) == class)
-        {
+        for c in results.characterise.iter().filter(|c| c.class == class) {
             let tr = |k: Characteristic| {
                 c.trends
                     .iter()
@@ -337,7 +334,7 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
                     .map_or("—", |t| t.describe())
             };
             rows.push(vec![
-                class.to_string(),
+                class.name().to_string(),
                 sweep_name(sweep).into(),
                 c.terrain.clone(),
                 tr(Characteristic::Resistance).into(),
@@ -689,7 +686,7 @@ pub fn figures(results: &ReproduceResults) -> Vec<Figure> {
             if *s != seed || r.objective != objective {
                 continue;
             }
-            let pts = |f: &dyn Fn(&crate::adapt::TrajectoryPoint) -> Option<f64>| {
+            let pts = |f: &dyn Fn(&crate::trial::TrajectoryPoint) -> Option<f64>| {
                 r.trajectory
                     .iter()
                     .filter_map(|p| f(p).map(|y| (p.time_s, y)))

@@ -13,19 +13,20 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use terrastride_core::phase::GaitPhase;
 use terrastride_core::telemetry::JointRole;
-use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::plant::Plant;
 use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
 
 use crate::LabError;
 use crate::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
 use crate::experiments::{
-    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, best_point,
+    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, TerrainClass, best_point,
     characterise_report, measure_gait, optimum_grid, optimum_point, optimum_refinement,
     sweep_trials,
 };
 use crate::sim::adapt_on_terrain;
+use crate::trial::{DEFAULT_CONTROL_PERIOD_S, NoObserver, Stages, Tick, Trial};
 
 /// What `reproduce` runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -137,26 +138,59 @@ enum Output {
     ChangeCourse(Box<crate::course::CourseReport>),
 }
 
-/// The Figure 3 course: grass, mulch, concrete, `patch_m` each (the robot starts on grass).
+/// The patches of the Figure 3 course, in course order (the robot starts on grass).
+pub const FIGURE3_PATCHES: [&str; 3] = ["grass", "mulch", "concrete"];
+
+/// The Figure 3 course: grass, mulch, concrete, `patch_m` each.
 pub fn course_terrain(patch_m: f64) -> Result<(Terrain, Vec<String>), LabError> {
-    let names = ["grass", "mulch", "concrete"];
-    let mut patches = Vec::new();
-    for (i, n) in names.iter().enumerate() {
-        let s = Terrain::builtin(n)?.patches[0].1;
-        let start = if i == 0 {
-            f64::NEG_INFINITY
-        } else {
-            patch_m * i as f64
-        };
-        patches.push((start, s));
-    }
     Ok((
-        Terrain {
-            name: "grass → mulch → concrete".to_string(),
-            patches,
-        },
-        names.iter().map(|s| s.to_string()).collect(),
+        crate::course::course_terrain(&FIGURE3_PATCHES, patch_m)?,
+        FIGURE3_PATCHES.iter().map(|s| s.to_string()).collect(),
     ))
+}
+
+/// The stage logic of the Figure 3 walk: phase every front-left coxa sample, stop half a
+/// patch onto the last patch.
+struct Figure3Stages {
+    patch_m: f64,
+    patches: usize,
+    /// Plant time walking started, s.
+    t0: f64,
+    /// The front-left leg's phase offset, degrees.
+    offset_deg: f64,
+    x: f64,
+    samples: Vec<CourseSample>,
+}
+
+impl Stages for Figure3Stages {
+    fn tick(&mut self, tick: &Tick<'_>) -> ControlFlow<()> {
+        if let Some(g) = tick.telemetry.ground_truth.last() {
+            self.x = g.body_position_in_world_m[0];
+        }
+        let patch = ((self.x / self.patch_m).floor().max(0.0) as usize).min(self.patches - 1);
+        for s in tick
+            .telemetry
+            .servo
+            .iter()
+            .filter(|s| s.leg == 0 && s.joint == JointRole::Coxa)
+        {
+            let phase = GaitPhase::from_turns(tick.cpg.turns_at(tick.now_s, s.time_s))
+                .and_then(|p| p.leg_phase(self.offset_deg));
+            if let Some(p) = phase {
+                self.samples.push(CourseSample {
+                    time_s: s.time_s - self.t0,
+                    coxa_load_nm: s.load_nm,
+                    phase_deg: p.deg(),
+                    patch,
+                });
+            }
+        }
+        if self.x > self.patch_m * (self.patches as f64 - 0.5) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
 }
 
 /// Walk the Figure 3 course at L_H 30 mm, S_L 120 mm, 1 Hz until the body is half a patch
@@ -170,55 +204,28 @@ pub fn walk_course(patch_m: f64, seed: u64) -> Result<CourseTrace, LabError> {
         stride_m: 0.120,
         frequency_hz: 1.0,
     };
-    let mut cpg = TripodCpg::new(&robot, params, GaitBounds::for_robot(&robot))?;
-    let mut t = Telemetry::default();
-    plant
-        .send_goals(&JointGoals {
-            time_s: 0.0,
-            positions_rad: cpg.joint_goals()?,
-        })
-        .map_err(|e| LabError::Plant(e.to_string()))?;
-    plant
-        .receive(0.5, &mut t)
-        .map_err(|e| LabError::Plant(e.to_string()))?;
-    let t0 = plant.time_s();
-    let mut samples = Vec::new();
-    let mut x = 0.0;
-    let offset_deg = 360.0 * cpg.leg_offset_cycles(0);
-    drive_until(&mut plant, &mut cpg, 0.01, 60.0, |cpg, now, t| {
-        if let Some(g) = t.ground_truth.last() {
-            x = g.body_position_in_world_m[0];
-        }
-        let patch = ((x / patch_m).floor().max(0.0) as usize).min(names.len() - 1);
-        let f = cpg.params().frequency_hz;
-        let turns_now = cpg.phase().cycle as f64 + cpg.phase_cycles();
-        for s in t
-            .servo
-            .iter()
-            .filter(|s| s.leg == 0 && s.joint == JointRole::Coxa)
-        {
-            let phase = GaitPhase::from_turns(turns_now - f * (now - s.time_s))
-                .and_then(|p| p.leg_phase(offset_deg));
-            if let Some(p) = phase {
-                samples.push(CourseSample {
-                    time_s: s.time_s - t0,
-                    coxa_load_nm: s.load_nm,
-                    phase_deg: p.deg(),
-                    patch,
-                });
-            }
-        }
-        if x > patch_m * (names.len() as f64 - 0.5) {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })
-    .map_err(|e| LabError::Plant(e.to_string()))?;
+    let mut observer = NoObserver;
+    let mut trial = Trial::new(
+        &mut plant,
+        &robot,
+        params,
+        DEFAULT_CONTROL_PERIOD_S,
+        &mut observer,
+    )?;
+    trial.settle(0.5)?;
+    let mut stages = Figure3Stages {
+        patch_m,
+        patches: names.len(),
+        t0: trial.plant().time_s(),
+        offset_deg: 360.0 * trial.cpg().leg_offset_cycles(0),
+        x: 0.0,
+        samples: Vec::new(),
+    };
+    trial.run(60.0, &mut stages)?;
     Ok(CourseTrace {
         patches: names,
         params,
-        samples,
+        samples: stages.samples,
     })
 }
 
@@ -381,6 +388,7 @@ pub fn run(
         let trials: Vec<SweepTrial> = sweeps[ti].iter().flatten().cloned().collect();
         characterise.push(characterise_report(
             &spec.terrains[ti],
+            TerrainClass::of(&terrains[ti]),
             seed,
             &spec.characterise,
             trials,

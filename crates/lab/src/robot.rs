@@ -1,5 +1,5 @@
 //! A run of a real robot (or anything without ground truth): safe start, walk, adapt, safe
-//! stop, through the same [`Controller`] and control loop as the simulated trials.
+//! stop, through the trial kernel ([`crate::trial`]) the simulated trials run through.
 //!
 //! [`run_robot`] goes through five stages, every tick shown to the observer (so a log holds
 //! every sample that arrived, from the first):
@@ -11,7 +11,7 @@
 //! 2. **ramp**: goals move from the start pose to the gait's start pose along a smoothstep,
 //!    no joint faster than [`RobotRunSpec::ramp_speed_rad_s`] on average and in at least 1 s,
 //!    then the robot stands for [`RobotRunSpec::settle_s`].
-//! 3. **walk**: [`drive_until`] with the [`Controller`] for [`RobotRunSpec::walk_s`]. With
+//! 3. **walk**: the kernel's control loop for [`RobotRunSpec::walk_s`]. With
 //!    [`RobotRunSpec::adapt`], the first [`RobotRunSpec::initial_cycles`] cycles fix the
 //!    `torque` objective's weights (the inverse of each characteristic's mean, as in the
 //!    simulated trial, [`crate::adapt`]) and the Dual EKF adapts L_H and S_L from then on,
@@ -29,15 +29,16 @@ use std::ops::ControlFlow;
 use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::PerCharacteristic;
 use terrastride_core::dual_ekf::Objective;
-use terrastride_gait::controller::Controller;
-use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
-use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive_until};
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_gait::plant::Plant;
 use terrastride_gait::robot::RobotDescription;
 
 use crate::LabError;
-use crate::adapt::{
-    Stage, TrajectoryPoint, TrialObserver, apply_ekf_override, check_control_period,
-    controller_config, count_events, ekf_config, tick_goals, torque_weights_of,
+use crate::adapt::{apply_ekf_override, count_events, ekf_config, torque_weights_of};
+use crate::trial::{
+    DEFAULT_CONTROL_PERIOD_S, GaitControl, Stage, Stages, Tick, TrajectoryPoint, Trial,
+    TrialObserver, check_control_period,
 };
 
 /// What a robot run does.
@@ -86,7 +87,7 @@ impl RobotRunSpec {
             initial_cycles: 5,
             stop_ramp_s: 1.0,
             hold_s: 2.0,
-            control_period_s: 0.01,
+            control_period_s: DEFAULT_CONTROL_PERIOD_S,
             ekf_overrides: Vec::new(),
         }
     }
@@ -214,68 +215,95 @@ pub enum RunStage {
     Stopping,
 }
 
-/// Ticks a sequence of fixed or ramped goals through the plant, showing each to the observer.
-struct Stepper<'a, P: Plant> {
-    plant: &'a mut P,
-    observer: &'a mut dyn TrialObserver,
-    period: f64,
-    telemetry: Telemetry,
-    ticks: u64,
-    samples: u64,
-    /// The last goals sent, if any.
-    last_sent: Option<Vec<[f64; 3]>>,
+/// Ramp from `from` to `to` over `duration_s` along a smoothstep, then hold `to` for
+/// `hold_s`, one control tick at a time; `stop` is asked before every tick and ends the ramp
+/// early with its reason.
+fn ramp<P: Plant>(
+    trial: &mut Trial<'_, P>,
+    from: &[[f64; 3]],
+    to: &[[f64; 3]],
+    (duration_s, hold_s, period_s): (f64, f64, f64),
+    stop: &mut dyn FnMut(f64) -> Option<String>,
+) -> Result<Option<(f64, String)>, LabError> {
+    let ramp_ticks = (duration_s / period_s).ceil().max(1.0) as u64;
+    let hold_ticks = (hold_s / period_s).round() as u64;
+    for k in 1..=ramp_ticks + hold_ticks {
+        let now = trial.plant().time_s();
+        if let Some(reason) = stop(now) {
+            return Ok(Some((now, reason)));
+        }
+        let s = smoothstep(k as f64 / ramp_ticks as f64);
+        trial.tick_with(Some(blend(from, to, s)))?;
+    }
+    Ok(None)
 }
 
-impl<P: Plant> Stepper<'_, P> {
-    fn plant_err(e: P::Error) -> LabError {
-        LabError::Plant(e.to_string())
+/// The stage logic of the walk: record every cycle, start adapting after the initial cycles,
+/// ask `should_stop` after every tick.
+struct RobotStages<'s, F: FnMut(f64)> {
+    spec: &'s RobotRunSpec,
+    bounds: GaitBounds,
+    report: &'s mut RobotRunReport,
+    should_stop: &'s mut dyn FnMut(f64, RunStage) -> Option<String>,
+    progress: F,
+    walk_start_s: f64,
+    adapting_since: Option<f64>,
+    stopped: Option<StopCause>,
+}
+
+impl<F: FnMut(f64)> Stages for RobotStages<'_, F> {
+    fn tick(&mut self, tick: &Tick<'_>) -> ControlFlow<()> {
+        let done = (tick.now_s - self.walk_start_s) / self.spec.walk_s.max(1e-9);
+        (self.progress)(done.clamp(0.0, 1.0));
+        ControlFlow::Continue(())
     }
 
-    /// One tick: send `goals` (none: listen only) and receive until the tick's end.
-    fn tick(&mut self, goals: Option<Vec<[f64; 3]>>) -> Result<&Telemetry, LabError> {
-        let now = self.plant.time_s();
-        let goals = JointGoals {
-            time_s: now,
-            positions_rad: goals.unwrap_or_default(),
-        };
-        if !goals.positions_rad.is_empty() {
-            // Counted as sent before the attempt: a write that failed half way may have
-            // moved some servos.
-            self.last_sent = Some(goals.positions_rad.clone());
-            self.plant.send_goals(&goals).map_err(Self::plant_err)?;
-        }
-        self.telemetry.clear();
-        self.plant
-            .receive(now + self.period, &mut self.telemetry)
-            .map_err(Self::plant_err)?;
-        self.ticks += 1;
-        self.samples += self.telemetry.servo.len() as u64;
-        self.observer
-            .tick(self.plant.time_s(), &goals, &self.telemetry);
-        Ok(&self.telemetry)
-    }
-
-    /// Ramp from `from` to `to` over `duration_s` along a smoothstep, then hold `to` for
-    /// `hold_s`; `stop` is asked before every tick and ends the ramp early with its reason.
-    fn ramp(
+    fn cycle(
         &mut self,
-        from: &[[f64; 3]],
-        to: &[[f64; 3]],
-        duration_s: f64,
-        hold_s: f64,
-        stop: &mut dyn FnMut(f64) -> Option<String>,
-    ) -> Result<Option<(f64, String)>, LabError> {
-        let ramp_ticks = (duration_s / self.period).ceil().max(1.0) as u64;
-        let hold_ticks = (hold_s / self.period).round() as u64;
-        for k in 1..=ramp_ticks + hold_ticks {
-            let now = self.plant.time_s();
-            if let Some(reason) = stop(now) {
-                return Ok(Some((now, reason)));
+        gait: &mut GaitControl<'_>,
+        r: &CycleRecord,
+        stage: Stage,
+    ) -> Result<ControlFlow<()>, LabError> {
+        let now_s = gait.now_s();
+        let report = &mut *self.report;
+        report.cycles.push(TrajectoryPoint::of(r, stage));
+        if let Some(u) = &r.update {
+            report.adapt_cycles += 1;
+            report.nominal_mm = Some([u.nominal_mm[0], u.nominal_mm[1]]);
+            count_events(&mut report.filter_events, &u.events);
+            if u.converged
+                && report.convergence_time_s.is_none()
+                && let Some(t0) = self.adapting_since
+            {
+                report.convergence_time_s = Some(now_s - t0);
             }
-            let s = smoothstep(k as f64 / ramp_ticks as f64);
-            self.tick(Some(blend(from, to, s)))?;
         }
-        Ok(None)
+        let spec = self.spec;
+        if spec.adapt && self.adapting_since.is_none() && r.cycle >= i64::from(spec.initial_cycles)
+        {
+            let w = torque_weights_of(&report.cycles);
+            report.torque_weights = Some(w);
+            let mut cfg = ekf_config(&self.bounds, Objective::Torque { weights: w })?;
+            for (k, v) in &spec.ekf_overrides {
+                apply_ekf_override(&mut cfg, k, *v)?;
+            }
+            gait.start_adapting(cfg)?;
+            self.adapting_since = Some(now_s);
+        }
+        Ok(ControlFlow::Continue(()))
+    }
+
+    fn end_of_tick(&mut self, now_s: f64) -> ControlFlow<()> {
+        match (self.should_stop)(now_s, RunStage::Walking) {
+            Some(reason) => {
+                self.stopped = Some(StopCause::Requested {
+                    at_s: now_s,
+                    reason,
+                });
+                ControlFlow::Break(())
+            }
+            None => ControlFlow::Continue(()),
+        }
     }
 }
 
@@ -297,19 +325,10 @@ pub fn run_robot<P: Plant>(
 ) -> Result<RobotRunReport, LabError> {
     let bounds = GaitBounds::for_robot(robot);
     spec.validate(&bounds)?;
-    let mut cpg = TripodCpg::new(robot, spec.gait, bounds)?;
     let stance = neutral_stance(robot)?;
-    let first = cpg.joint_goals()?;
     let period = spec.control_period_s;
-    let mut stepper = Stepper {
-        plant,
-        observer,
-        period,
-        telemetry: Telemetry::default(),
-        ticks: 0,
-        samples: 0,
-        last_sent: None,
-    };
+    let mut trial = Trial::new(plant, robot, spec.gait, period, observer)?;
+    let first = trial.cpg().joint_goals()?;
     let mut report = RobotRunReport {
         spec: spec.clone(),
         stopped: StopCause::Duration,
@@ -331,7 +350,7 @@ pub fn run_robot<P: Plant>(
     let mut pose: Vec<[Option<f64>; 3]> = vec![[None; 3]; robot.num_legs()];
     let read_ticks = (spec.read_s / period).ceil().max(1.0) as u64;
     for _ in 0..read_ticks {
-        for s in &stepper.tick(None)?.servo {
+        for s in &trial.tick_with(None)?.servo {
             if let Some(q) = pose.get_mut(usize::from(s.leg))
                 && let Some(a) = q.get_mut(s.joint.index())
                 && s.position_rad.is_finite()
@@ -339,11 +358,11 @@ pub fn run_robot<P: Plant>(
                 *a = Some(s.position_rad);
             }
         }
-        let now = stepper.plant.time_s();
+        let now = trial.plant().time_s();
         if let Some(reason) = should_stop(now, RunStage::Starting) {
             report.stopped = StopCause::Requested { at_s: now, reason };
-            report.ticks = stepper.ticks;
-            report.samples = stepper.samples;
+            report.ticks = trial.ticks();
+            report.samples = trial.samples();
             return Ok(report);
         }
     }
@@ -351,16 +370,12 @@ pub fn run_robot<P: Plant>(
     for (leg, q) in pose.iter().enumerate() {
         let mut angles = [0.0; 3];
         for (j, a) in q.iter().enumerate() {
-            angles[j] = a.ok_or_else(|| {
-                let id = map.of_joint(leg, j).map_or(0, |c| c.id);
-                LabError::Plant(format!(
-                    "servo {id} (leg {} {}, {}) reported no position in {:.1} s of listening; \
-                     nothing was moved",
-                    leg,
-                    robot.legs[leg].name,
-                    terrastride_core::telemetry::JointRole::ALL[j].name(),
-                    spec.read_s
-                ))
+            angles[j] = a.ok_or_else(|| LabError::NoStartPose {
+                id: map.of_joint(leg, j).map_or(0, |c| c.id),
+                leg,
+                leg_name: robot.legs[leg].name.clone(),
+                joint: terrastride_core::telemetry::JointRole::ALL[j].name(),
+                listened_s: spec.read_s,
             })?;
         }
         report.start_pose_rad.push(angles);
@@ -379,7 +394,8 @@ pub fn run_robot<P: Plant>(
         .fold(0.0, f64::max);
     let ramp_s = (largest_move / spec.ramp_speed_rad_s).max(1.0);
     let start_pose = report.start_pose_rad.clone();
-    match stepper.ramp(&start_pose, &first, ramp_s, spec.settle_s, &mut |t| {
+    let timing = (ramp_s, spec.settle_s, period);
+    match ramp(&mut trial, &start_pose, &first, timing, &mut |t| {
         should_stop(t, RunStage::Starting)
     }) {
         Ok(Some((at_s, reason))) => stopped = Some(StopCause::Requested { at_s, reason }),
@@ -388,74 +404,30 @@ pub fn run_robot<P: Plant>(
     }
 
     // 3. Walk.
-    let walk_start = stepper.plant.time_s();
-    let mut walk_last_sent: Option<Vec<[f64; 3]>> = None;
+    let walk_start = trial.plant().time_s();
     if stopped.is_none() && failure.is_none() {
-        match Controller::new(controller_config(robot), &cpg, robot.num_legs()) {
-            Err(e) => failure = Some(e.into()),
-            Ok(mut controller) => {
-                let mut adapting_since: Option<f64> = None;
-                let mut upcoming = first.clone();
-                let (observer, samples) = (&mut *stepper.observer, &mut stepper.samples);
-                let report = &mut report;
-                let mut on_tick =
-                    |cpg: &mut TripodCpg, now_s: f64, t: &Telemetry| -> ControlFlow<()> {
-                        *samples += t.servo.len() as u64;
-                        let goals = tick_goals(cpg, now_s);
-                        observer.tick(now_s, &goals, t);
-                        observer.gait_phase(now_s, cpg);
-                        // What went out this tick; `goals` go out on the next.
-                        walk_last_sent = Some(std::mem::replace(
-                            &mut upcoming,
-                            goals.positions_rad.clone(),
-                        ));
-                        progress(((now_s - walk_start) / spec.walk_s.max(1e-9)).clamp(0.0, 1.0));
-                        let records = match controller.on_tick(cpg, now_s, t) {
-                            Ok(r) => r,
-                            Err(e) => {
-                                failure = Some(e.into());
-                                return ControlFlow::Break(());
-                            }
-                        };
-                        for r in records {
-                            if let Err(e) = on_cycle(
-                                report,
-                                &mut *observer,
-                                &mut controller,
-                                cpg,
-                                &r,
-                                now_s,
-                                &mut adapting_since,
-                                &bounds,
-                            ) {
-                                failure = Some(e);
-                                return ControlFlow::Break(());
-                            }
-                        }
-                        if let Some(reason) = should_stop(now_s, RunStage::Walking) {
-                            stopped = Some(StopCause::Requested {
-                                at_s: now_s,
-                                reason,
-                            });
-                            return ControlFlow::Break(());
-                        }
-                        ControlFlow::Continue(())
-                    };
-                match drive_until(stepper.plant, &mut cpg, period, spec.walk_s, &mut on_tick) {
-                    Ok(ticks) => stepper.ticks += ticks,
-                    Err(e) => {
-                        failure.get_or_insert(LabError::Plant(e.to_string()));
-                    }
-                }
-            }
+        let mut stages = RobotStages {
+            spec,
+            bounds,
+            report: &mut report,
+            should_stop: &mut *should_stop,
+            progress: &mut progress,
+            walk_start_s: walk_start,
+            adapting_since: None,
+            stopped: None,
+        };
+        if let Err(e) = trial.run(spec.walk_s, &mut stages) {
+            failure = Some(e);
         }
+        stopped = stages.stopped;
     }
-    report.walked_s = stepper.plant.time_s() - walk_start;
-    report.last_gait = cpg.params();
+    report.walked_s = trial.plant().time_s() - walk_start;
+    report.last_gait = trial.cpg().params();
 
     // 4. Stop: from the goals last sent, ramp to the neutral stance and hold it.
-    if let Some(from) = walk_last_sent.or_else(|| stepper.last_sent.clone()) {
-        match stepper.ramp(&from, &stance, spec.stop_ramp_s, spec.hold_s, &mut |t| {
+    if let Some(from) = trial.last_sent().map(<[[f64; 3]]>::to_vec) {
+        let timing = (spec.stop_ramp_s, spec.hold_s, period);
+        match ramp(&mut trial, &from, &stance, timing, &mut |t| {
             should_stop(t, RunStage::Stopping)
         }) {
             Ok(Some((_, reason))) => report.stop_abandoned = Some(reason),
@@ -470,52 +442,7 @@ pub fn run_robot<P: Plant>(
         return Err(e);
     }
     report.stopped = stopped.unwrap_or(StopCause::Duration);
-    report.ticks = stepper.ticks;
-    report.samples = stepper.samples;
+    report.ticks = trial.ticks();
+    report.samples = trial.samples();
     Ok(report)
-}
-
-/// One closed cycle of the walk: record it, and start or feed the adaptation.
-#[allow(clippy::too_many_arguments)]
-fn on_cycle(
-    report: &mut RobotRunReport,
-    observer: &mut dyn TrialObserver,
-    controller: &mut Controller,
-    cpg: &mut TripodCpg,
-    r: &terrastride_gait::controller::CycleRecord,
-    now_s: f64,
-    adapting_since: &mut Option<f64>,
-    bounds: &GaitBounds,
-) -> Result<(), LabError> {
-    let spec = &report.spec;
-    let stage = if r.update.is_some() {
-        Stage::Adapt
-    } else {
-        Stage::Initial
-    };
-    observer.cycle(r, stage);
-    let u = r.update.as_ref();
-    report.cycles.push(TrajectoryPoint::of(r, stage));
-    if let Some(u) = u {
-        report.adapt_cycles += 1;
-        report.nominal_mm = Some([u.nominal_mm[0], u.nominal_mm[1]]);
-        count_events(&mut report.filter_events, &u.events);
-        if u.converged
-            && report.convergence_time_s.is_none()
-            && let Some(t0) = *adapting_since
-        {
-            report.convergence_time_s = Some(now_s - t0);
-        }
-    }
-    if spec.adapt && adapting_since.is_none() && r.cycle >= i64::from(spec.initial_cycles) {
-        let w = torque_weights_of(&report.cycles);
-        report.torque_weights = Some(w);
-        let mut cfg = ekf_config(bounds, Objective::Torque { weights: w })?;
-        for (k, v) in &spec.ekf_overrides {
-            apply_ekf_override(&mut cfg, k, *v)?;
-        }
-        controller.start_adapting(cfg, cpg)?;
-        *adapting_since = Some(now_s);
-    }
-    Ok(())
 }

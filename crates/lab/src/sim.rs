@@ -5,7 +5,8 @@ use terrastride_sim::hexapod::{Hexapod, SimConfig};
 use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
-use crate::adapt::{AdaptReport, AdaptSpec, NoObserver, TrialObserver, run_trial};
+use crate::adapt::{AdaptReport, AdaptSpec, run_trial};
+use crate::trial::{NoObserver, TrialObserver};
 
 /// A simulated PhantomX on `terrain` with the default simulator and `seed`.
 pub fn hexapod(terrain: Terrain, seed: u64) -> Result<Hexapod, LabError> {

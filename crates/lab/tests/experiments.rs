@@ -3,9 +3,10 @@
 use proptest::prelude::*;
 use terrastride_gait::controller::CycleRecord;
 use terrastride_gait::robot::RobotDescription;
-use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind, Stage, TrialObserver};
+use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind};
 use terrastride_lab::experiments::{Trend, classify_trend};
 use terrastride_lab::record::{LogHeader, Recorder, ReplayError, Replayed, read_log, replay};
+use terrastride_lab::trial::{Stage, TrialObserver};
 use terrastride_sim::terrain::Terrain;
 
 /// A short trial: 3 initial cycles, 4–6 adaptation cycles, 3 adapted cycles.

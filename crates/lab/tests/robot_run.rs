@@ -3,8 +3,8 @@
 use terrastride_core::telemetry::{JointRole, ServoSample};
 use terrastride_gait::plant::{JointGoals, Plant, Telemetry};
 use terrastride_gait::robot::RobotDescription;
-use terrastride_lab::adapt::NoObserver;
 use terrastride_lab::robot::{RobotRunSpec, RunStage, StopCause, neutral_stance, run_robot};
+use terrastride_lab::trial::NoObserver;
 
 /// Reports every joint at a fixed pose (or at the last goal), records the goals it gets, and
 /// fails one `send_goals` when told to.
@@ -119,7 +119,8 @@ fn issue6_run_robot_plant_error_mid_walk_still_goes_through_the_stop_stage() {
         |_| {},
     )
     .unwrap_err();
-    assert!(e.to_string().contains("scripted bus failure"), "{e}");
+    let report = error_chain(&e);
+    assert!(report.contains("scripted bus failure"), "{report}");
     let step = largest_step(&p.sent);
     assert!(step < 0.05, "largest step {step} rad");
     ends_at_stance(&robot, &p.sent);
@@ -145,4 +146,15 @@ fn issue6_run_robot_stopped_while_listening_moves_nothing() {
     .unwrap();
     assert!(p.sent.is_empty());
     assert_eq!(r.ticks, 1);
+}
+
+/// An error and its sources, as the command line prints them (`a: b: c`).
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(c) = next {
+        s += &format!(": {c}");
+        next = c.source();
+    }
+    s
 }

@@ -70,6 +70,7 @@
 //! checked against the header and parsed, then not used.
 
 use std::collections::{HashMap, HashSet};
+use terrastride_units::ax12;
 
 use serde::{Deserialize, Serialize};
 use terrastride_core::phase::{RecoveredPhaseConfig, SweepDirection};
@@ -171,14 +172,12 @@ impl Conversion {
         match *self {
             Conversion::Linear { factor, zero } => Some(factor * (raw - zero)),
             Conversion::Ax12Load { scale } => {
-                let r = ax12_integer(raw, 2047)?;
-                let load = terrastride_dxl::ax12::Load::from_raw(r).ok()?;
-                Some(scale * load.newton_metres())
+                let r = ax12_integer(raw, ax12::SIGNED_RAW_MAX)?;
+                Some(scale * ax12::load_nm(r)?)
             }
             Conversion::Ax12Position { scale } => {
-                let r = ax12_integer(raw, 1023)?;
-                let p = terrastride_dxl::ax12::Position::from_raw(r).ok()?;
-                Some(scale * p.radians_from_center())
+                let r = ax12_integer(raw, ax12::RAW_MAX)?;
+                Some(scale * ax12::position_rad_from_centre(r)?)
             }
         }
     }

@@ -17,82 +17,141 @@ use crate::replay::{PLOT_BIN_DEG, PhasePlotData};
 /// Image size, pixels.
 pub const PLOT_SIZE: (u32, u32) = (1100, 850);
 
-const COLOURS: [RGBColor; 6] = [
+/// The palette of every terrastride figure (the lab's report uses it too), in the order
+/// series are coloured.
+pub const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(140, 86, 75),
     RGBColor(148, 103, 189),
     RGBColor(255, 127, 14),
     RGBColor(23, 190, 207),
+    RGBColor(127, 127, 127),
 ];
+
+/// A plotters drawing error, boxed: its type depends on the backend.
+pub type DrawError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Box a plotters drawing error as a [`DrawError`].
+pub fn draw_error<E: std::error::Error + Send + Sync + 'static>(
+    e: DrawingAreaErrorKind<E>,
+) -> DrawError {
+    Box::new(e)
+}
+
+/// What failed while drawing or writing a plot.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotFailure {
+    /// The embedded font did not register (a build defect).
+    #[error("the embedded DejaVu Sans font did not register")]
+    Font,
+    /// plotters failed to draw.
+    #[error("drawing failed")]
+    Draw(#[source] DrawError),
+    /// The file could not be written.
+    #[error("cannot write the file")]
+    Io(#[source] std::io::Error),
+    /// The PNG encoder failed.
+    #[error("PNG encoding failed")]
+    Png(#[source] ::png::EncodingError),
+}
 
 /// A plot that could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
-#[error("plot {path}: {message}")]
+#[error("plot {path}")]
 pub struct PlotError {
     /// The output file.
     pub path: String,
     /// What failed.
-    pub message: String,
+    #[source]
+    pub source: PlotFailure,
 }
 
-fn register_font() -> Result<(), String> {
-    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
-    DONE.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-            .map_err(|_| "embedded font is invalid".to_string())
-    })
-    .clone()
+/// Register DejaVu Sans (regular and bold, embedded in the binary by the `dejavu` crate) as
+/// plotters' `sans-serif`, once per process, so drawing needs no system font.
+pub fn register_fonts() -> Result<(), PlotFailure> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        let regular = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+        let bold =
+            plotters::style::register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
+        regular.is_ok() && bold.is_ok()
+    });
+    if ok { Ok(()) } else { Err(PlotFailure::Font) }
+}
+
+/// An axis range over the finite `values`, padded by `pad` of its span on each side (by
+/// `pad` of the value's size, at least 10⁻³, when the span is zero); `(0, 1)` for none.
+pub fn padded_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let span = hi - lo;
+    let d = if span < 1e-12 * hi.abs().max(1.0) {
+        pad * hi.abs().max(1e-3)
+    } else {
+        pad * span
+    };
+    (lo - d, hi + d)
 }
 
 /// Write the plot as SVG to `svg` and PNG to `png`.
 pub fn write_phase_plots(data: &PhasePlotData, svg: &Path, png: &Path) -> Result<(), PlotError> {
     let err = |p: &Path| {
         let path = p.display().to_string();
-        move |message: String| PlotError {
+        move |source: PlotFailure| PlotError {
             path: path.clone(),
-            message,
+            source,
         }
     };
-    register_font().map_err(err(svg))?;
+    register_fonts().map_err(err(svg))?;
     {
         let root = SVGBackend::new(svg, PLOT_SIZE).into_drawing_area();
-        draw(&root, data).map_err(err(svg))?;
-        root.present().map_err(|e| err(svg)(e.to_string()))?;
+        draw(&root, data)
+            .and_then(|()| root.present().map_err(draw_error))
+            .map_err(|e| err(svg)(PlotFailure::Draw(e)))?;
     }
     let (w, h) = PLOT_SIZE;
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, PLOT_SIZE).into_drawing_area();
-        draw(&root, data).map_err(err(png))?;
-        root.present().map_err(|e| err(png)(e.to_string()))?;
+        draw(&root, data)
+            .and_then(|()| root.present().map_err(draw_error))
+            .map_err(|e| err(png)(PlotFailure::Draw(e)))?;
     }
-    let file = std::fs::File::create(png).map_err(|e| err(png)(e.to_string()))?;
+    let file = std::fs::File::create(png).map_err(|e| err(png)(PlotFailure::Io(e)))?;
     let mut enc = ::png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(::png::ColorType::Rgb);
     enc.set_depth(::png::BitDepth::Eight);
     enc.write_header()
         .and_then(|mut wr| wr.write_image_data(&buf))
-        .map_err(|e| err(png)(e.to_string()))?;
+        .map_err(|e| err(png)(PlotFailure::Png(e)))?;
     Ok(())
 }
 
+/// Axis range of plotted loads: 8 % padding.
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-        (lo.min(v), hi.max(v))
-    });
-    if !(lo.is_finite() && hi.is_finite()) {
-        return (-1.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.08).max(1e-3);
-    (lo - pad, hi + pad)
+    padded_range(values, 0.08)
 }
 
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     data: &PhasePlotData,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = draw_error::<DB::ErrorType>;
     root.fill(&WHITE).map_err(e)?;
     let (top, bottom) = root.split_vertically(PLOT_SIZE.1 * 2 / 5);
     let names: Vec<String> = data
@@ -130,7 +189,7 @@ fn draw<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
     for (i, j) in data.joints.iter().enumerate() {
-        let c = COLOURS[i % COLOURS.len()];
+        let c = PALETTE[i % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(j.time_series.iter().copied(), c))
             .map_err(e)?
@@ -187,7 +246,7 @@ fn draw<DB: DrawingBackend>(
             .map_err(e)?;
     }
     for (i, j) in data.joints.iter().enumerate() {
-        let c = COLOURS[i % COLOURS.len()];
+        let c = PALETTE[i % PALETTE.len()];
         chart
             .draw_series(
                 j.points

@@ -37,6 +37,7 @@
 
 use std::collections::{BTreeSet, HashMap};
 use std::io::Read;
+use std::sync::Arc;
 
 use serde::Serialize;
 
@@ -122,11 +123,28 @@ impl std::fmt::Display for Location {
     }
 }
 
+/// The CSV reader's error behind [`LogErrorKind::Io`]: shared, so a [`LogError`] stays
+/// `Clone`; equal only to itself; serialised as its message.
+#[derive(Clone, Debug)]
+pub struct ReadFailure(pub Arc<csv::Error>);
+
+impl PartialEq for ReadFailure {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl Serialize for ReadFailure {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&self.0)
+    }
+}
+
 /// What is wrong.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum LogErrorKind {
-    /// Reading failed.
-    Io(String),
+    /// Reading failed (the error's source says how).
+    Io(ReadFailure),
     /// The file has no header line.
     NoHeader,
     /// The header lacks columns the map names.
@@ -159,8 +177,7 @@ pub enum LogErrorKind {
 }
 
 /// A log that cannot be read, with the place at fault.
-#[derive(Clone, Debug, PartialEq, Serialize, thiserror::Error)]
-#[error("{at}: {}", describe(.kind))]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LogError {
     /// File, line, column.
     pub at: Location,
@@ -168,9 +185,24 @@ pub struct LogError {
     pub kind: LogErrorKind,
 }
 
+impl std::fmt::Display for LogError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.at, describe(&self.kind))
+    }
+}
+
+impl std::error::Error for LogError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match &self.kind {
+            LogErrorKind::Io(e) => Some(&*e.0),
+            _ => None,
+        }
+    }
+}
+
 fn describe(k: &LogErrorKind) -> String {
     match k {
-        LogErrorKind::Io(e) => format!("cannot read: {e}"),
+        LogErrorKind::Io(_) => "cannot read".into(),
         LogErrorKind::NoHeader => "no header line".into(),
         LogErrorKind::MissingColumns(c) => format!(
             "header does not match the map: no column {}",
@@ -258,7 +290,7 @@ impl<R: Read> CsvLog<R> {
         let got = loop {
             let got = rdr.read_byte_record(&mut head).map_err(|e| LogError {
                 at: at(line_of_error(&e), None),
-                kind: LogErrorKind::Io(e.to_string()),
+                kind: LogErrorKind::Io(ReadFailure(Arc::new(e))),
             })?;
             if !(got && (is_comment(&head) || is_blank(&head))) {
                 break got;
@@ -406,7 +438,7 @@ impl<R: Read> CsvLog<R> {
                 .read_byte_record(&mut self.record)
                 .map_err(|e| LogError {
                     at: self.loc(line_of_error(&e), None),
-                    kind: LogErrorKind::Io(e.to_string()),
+                    kind: LogErrorKind::Io(ReadFailure(Arc::new(e))),
                 })?;
             if !got {
                 return Ok(false);

@@ -72,9 +72,22 @@ pub enum SimError {
         /// Legs of the robot.
         expected: usize,
     },
-    /// The neutral stance is not reachable (bad robot description).
-    #[error("initial stance: {0}")]
-    Stance(String),
+    /// The neutral stance of a leg is not reachable (bad robot description).
+    #[error("initial stance: leg {leg}'s neutral foot position is out of reach")]
+    Stance {
+        /// The leg.
+        leg: usize,
+        /// Why the inverse kinematics failed.
+        #[source]
+        source: terrastride_gait::error::IkError,
+    },
+    /// The physics engine refused the robot's multibody (a defect of the model built from the
+    /// description): what was missing.
+    #[error("the multibody could not be built: {what}")]
+    Multibody {
+        /// What the engine refused or did not return.
+        what: &'static str,
+    },
     /// A joint index past the robot's joints.
     #[error("no joint {joint}: the robot has {joints} (3 per leg)")]
     NoJoint {

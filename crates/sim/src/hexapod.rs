@@ -413,7 +413,7 @@ impl Hexapod {
             let p = robot.neutral_foot_in_body(leg);
             let q = geometry
                 .inverse(robot.body_to_leg(leg, p))
-                .map_err(|e| SimError::Stance(e.to_string()))?;
+                .map_err(|source| SimError::Stance { leg, source })?;
             q_neutral.push(q);
             ground_max = ground_max.max(ground.height(p[0], p[1]));
         }
@@ -563,9 +563,11 @@ impl Hexapod {
                     handles.push(None);
                     Dissipation::Explicit
                 } else {
-                    let h = world
-                        .insert_multibody_joint(parent, child, joint)
-                        .ok_or_else(|| SimError::Stance("multibody joint refused".into()))?;
+                    let h = world.insert_multibody_joint(parent, child, joint).ok_or(
+                        SimError::Multibody {
+                            what: "a joint was refused",
+                        },
+                    )?;
                     handles.push(Some(h));
                     Dissipation::Explicit // set to the multibody's DoF below
                 };
@@ -587,7 +589,9 @@ impl Hexapod {
 
         // Joint-space servo properties and the initial angles, on the assembled multibodies.
         if handles.len() != joints.len() {
-            return Err(SimError::Stance("multibody joints missing".into()));
+            return Err(SimError::Multibody {
+                what: "joints are missing",
+            });
         }
         // One joint handle per multibody (keyed by its root body) runs its forward kinematics.
         let mut roots: Vec<(RigidBodyHandle, MultibodyJointHandle)> = Vec::new();
@@ -596,10 +600,14 @@ impl Hexapod {
             let (mb, link_id) = world
                 .multibody_joints
                 .get_mut(h)
-                .ok_or_else(|| SimError::Stance("multibody links not found".into()))?;
+                .ok_or(SimError::Multibody {
+                    what: "links were not found",
+                })?;
             let dof = mb
                 .link(link_id)
-                .ok_or_else(|| SimError::Stance("multibody links not found".into()))?
+                .ok_or(SimError::Multibody {
+                    what: "links were not found",
+                })?
                 .assembly_id();
             mb.armature_mut()[dof] = servo.armature;
             mb.damping_mut()[dof] = damping;

@@ -10,8 +10,6 @@
 //! | [`contact`] | elastic-plastic ground with footprints, stick–slip friction, drag layer, relief and holes |
 //! | [`terrain`] | terrains as validated TOML; concrete, carpet, grass, mulch built in; courses |
 //! | [`hexapod`] | the multibody robot, the telemetry scheduler, ground truth; implements `Plant` |
-//! | [`walk`] | a fixed-gait walk with per-cycle characteristics, distance, current, CoT, RTF |
-//! | `bus_backend` | (unix) the robot behind the `terrastride-dxl` emulator: 18 AX-12A servos on a pseudo-terminal |
 //!
 //! Everything is deterministic: the same seed gives a bit-identical run.
 //!
@@ -33,12 +31,9 @@
 //! ```
 #![warn(missing_docs)]
 
-#[cfg(unix)]
-pub mod bus_backend;
 pub mod contact;
 pub mod error;
 pub mod hexapod;
 pub mod rng;
 pub mod servo;
 pub mod terrain;
-pub mod walk;

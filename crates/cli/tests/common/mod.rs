@@ -17,6 +17,15 @@ pub const TOPICS: [&str; 8] = [
     "/tf",
 ];
 
+/// Serialises the tests of one test binary that run real-time emulators: each drives a
+/// pseudo-terminal bus against the wall clock, so two at once on a small machine starve
+/// each other. Hold the guard for the whole test.
+pub fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A test that failed while holding it poisons it; the next test still runs.
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Run the `terrastride` binary to the end.
 pub fn terrastride(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_terrastride"))

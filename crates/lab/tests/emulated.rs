@@ -12,7 +12,7 @@ use terrastride_dxl::bus::{BusConfig, SerialBus};
 use terrastride_dxl::emulator::{Emulator, EmulatorConfig, ServoBackend, ServoCommand, ServoState};
 use terrastride_gait::plant::{Plant, Telemetry};
 use terrastride_gait::robot::RobotDescription;
-use terrastride_sim::bus_backend::SimServoBackend;
+use terrastride_lab::emulated::SimServoBackend;
 use terrastride_sim::hexapod::{Hexapod, SimConfig};
 use terrastride_sim::terrain::Terrain;
 

@@ -1,12 +1,13 @@
-//! Issue 3, "What it must show": walks on the simulated terrains.
+//! Walks on the simulated terrains: the physics findings the experiments rest on.
 //!
 //! Walks are as short as each assertion allows (the concrete walk is the issue's 20 s).
 //! Heavier sweeps (more seeds, longer walks) are behind the `heavy-tests` feature.
 
 use terrastride_gait::cpg::GaitParams;
+use terrastride_lab::trial::NoObserver;
+use terrastride_lab::walk::{WalkReport, WalkSpec, walk_on_sim};
 use terrastride_sim::hexapod::TelemetryConfig;
 use terrastride_sim::terrain::Terrain;
-use terrastride_sim::walk::{WalkReport, WalkSpec, run};
 
 fn gait(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
     GaitParams {
@@ -18,7 +19,13 @@ fn gait(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
 
 fn walk(terrain: &str, p: GaitParams, duration_s: f64, seed: u64) -> WalkReport {
     let spec = WalkSpec::new(Terrain::builtin(terrain).unwrap(), p, duration_s, seed);
-    run(&spec, |_| {}).unwrap()
+    walk_on_sim(&spec, &mut NoObserver, |_| {}).unwrap()
+}
+
+/// The walk's mean bus current over its window of whole cycles, A.
+fn current(r: &WalkReport) -> f64 {
+    r.mean_bus_current_a
+        .expect("a walk of at least three cycles has a window")
 }
 
 #[cfg(not(feature = "heavy-tests"))]
@@ -37,14 +44,14 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 }
 
 #[test]
-fn issue3_concrete_walk_upright() {
+fn concrete_walk_upright() {
     let r = walk("concrete", gait(30.0, 120.0, 1.0), 20.0, 0);
     eprintln!(
         "concrete 20 s: {:.3} m of {:.3} m no-slip, heading {:+.2}°, {:.3} A, RTF {:.1}",
         r.distance_m,
         r.no_slip_distance_m,
         r.heading_drift_deg,
-        r.mean_bus_current_a,
+        current(&r),
         r.real_time_factor
     );
     assert!(r.upright, "min up-z {}", r.min_up_z);
@@ -65,7 +72,7 @@ fn issue3_concrete_walk_upright() {
 }
 
 #[test]
-fn issue3_terrain_orderings_over_seeds() {
+fn terrain_orderings_over_seeds() {
     let p = gait(30.0, 120.0, 1.0);
     let terrains = ["concrete", "carpet", "grass", "mulch"];
     let mut by: Vec<Vec<WalkReport>> = Vec::new();
@@ -87,7 +94,7 @@ fn issue3_terrain_orderings_over_seeds() {
             slip_truth(i),
             sink_truth(i) * 1e3,
             mean(by[i].iter().map(|r| r.distance_m)),
-            mean(by[i].iter().map(|r| r.mean_bus_current_a)),
+            mean(by[i].iter().map(current)),
         );
     }
     assert!(
@@ -122,7 +129,7 @@ fn issue3_terrain_orderings_over_seeds() {
 }
 
 #[test]
-fn issue3_longer_stride_raises_resistance() {
+fn longer_stride_raises_resistance() {
     for t in ["concrete", "mulch"] {
         let short = mean(SEEDS.iter().map(|s| {
             walk(t, gait(30.0, 60.0, 1.0), SHORT_S, *s)
@@ -156,7 +163,7 @@ fn resistance_over_leg_height(t: &str) -> Vec<f64> {
 }
 
 #[test]
-fn issue3_leg_height_first_lowers_resistance_on_grass_and_mulch() {
+fn leg_height_first_lowers_resistance_on_grass_and_mulch() {
     for t in ["grass", "mulch"] {
         let r = resistance_over_leg_height(t);
         eprintln!("{t}: resistance at L_H 20/35/50 mm: {r:?}");
@@ -172,7 +179,7 @@ fn issue3_leg_height_first_lowers_resistance_on_grass_and_mulch() {
 /// falling faster than any inertial term grows (see BENCHMARKS.md, "Simulator").
 #[test]
 #[ignore = "does not emerge from the simulated physics; kept as the open finding"]
-fn issue3_leg_height_then_raises_resistance_on_grass_and_mulch() {
+fn leg_height_then_raises_resistance_on_grass_and_mulch() {
     for t in ["grass", "mulch"] {
         let r = resistance_over_leg_height(t);
         eprintln!("{t}: resistance at L_H 20/35/50 mm: {r:?}");
@@ -184,11 +191,12 @@ fn issue3_leg_height_then_raises_resistance_on_grass_and_mulch() {
 }
 
 #[test]
-fn issue3_leg_height_changes_current_far_less_than_speed() {
+fn leg_height_changes_current_far_less_than_speed() {
     // Walking speed is S_L × f; here it is changed by the step frequency (0.5 → 1.5 Hz, 3×),
     // against nearly doubling the leg height (20 → 40 mm), as in the paper's remark.
     let t = "concrete";
-    let i = |p: GaitParams| walk(t, p, SHORT_S, 1).mean_bus_current_a;
+    // At least four cycles, so that the slowest gait has a window of whole cycles.
+    let i = |p: GaitParams| current(&walk(t, p, SHORT_S.max(4.0 / p.frequency_hz), 1));
     let low = i(gait(20.0, 120.0, 1.0));
     let high = i(gait(40.0, 120.0, 1.0));
     let slow = i(gait(30.0, 120.0, 0.5));
@@ -203,12 +211,12 @@ fn issue3_leg_height_changes_current_far_less_than_speed() {
 }
 
 #[test]
-fn issue3_lossy_telemetry_characteristics_match_lossless() {
+fn lossy_telemetry_characteristics_match_lossless() {
     let p = gait(30.0, 120.0, 1.0);
     let mk = |tele: TelemetryConfig| {
         let mut spec = WalkSpec::new(Terrain::builtin("mulch").unwrap(), p, 12.0, 5);
         spec.sim.telemetry = tele;
-        run(&spec, |_| {}).unwrap()
+        walk_on_sim(&spec, &mut NoObserver, |_| {}).unwrap()
     };
     let lossy = mk(TelemetryConfig {
         rate_hz: 20.0,
@@ -229,7 +237,10 @@ fn issue3_lossy_telemetry_characteristics_match_lossless() {
         };
         let (mut a, mut b) = (0.0, 0.0);
         for (x, y) in lossy.cycles.iter().zip(&lossless.cycles).take(10) {
-            let (ex, ey) = (pick(x).unwrap(), pick(y).unwrap());
+            let (ex, ey) = (
+                pick(&x.characteristics).unwrap(),
+                pick(&y.characteristics).unwrap(),
+            );
             a += ex.value;
             b += ey.value;
             total += 1;
@@ -269,7 +280,7 @@ fn issue3_lossy_telemetry_characteristics_match_lossless() {
 /// torques ... less traction" (§5.2) — our sign.
 #[test]
 #[ignore = "does not emerge from the simulated physics; kept as the open finding"]
-fn issue3_grass_slippage_characteristic_exceeds_concrete() {
+fn grass_slippage_characteristic_exceeds_concrete() {
     let p = gait(30.0, 120.0, 1.0);
     let slip = |t: &str| {
         mean(

@@ -1,5 +1,5 @@
-//! Issue 5: a simulator walk written as CSV and replayed gives the live walk's
-//! characteristics.
+//! A simulator walk written as CSV and replayed through the logs pipeline gives the live
+//! walk's characteristics.
 //!
 //! Two comparisons, because two things differ between the live walk and a replay:
 //! 1. **The CSV itself** (µs times, 10⁻⁶ N·m loads): binning the CSV's samples with the CPG's
@@ -17,12 +17,12 @@ use terrastride_core::binner::{BinnerConfig, CycleCharacteristics, PhaseBinner};
 use terrastride_core::characteristics::Characteristic;
 use terrastride_core::phase::GaitPhase;
 use terrastride_gait::cpg::GaitParams;
+use terrastride_lab::csv_log::CsvRecorder;
+use terrastride_lab::walk::{WalkReport, WalkSpec, walk_on_sim};
 use terrastride_logs::map::RobotMap;
 use terrastride_logs::reader::CsvLog;
 use terrastride_logs::replay::{ReplayCycle, replay_csv};
-use terrastride_logs::writer::LongCsvWriter;
 use terrastride_sim::terrain::Terrain;
-use terrastride_sim::walk::{WalkReport, WalkSpec, run_recorded};
 
 fn walk_to_csv() -> (WalkSpec, WalkReport, Vec<u8>) {
     let params = GaitParams {
@@ -31,20 +31,9 @@ fn walk_to_csv() -> (WalkSpec, WalkReport, Vec<u8>) {
         frequency_hz: 1.0,
     };
     let spec = WalkSpec::new(Terrain::builtin("carpet").unwrap(), params, 14.0, 5);
-    let legs = spec.robot.legs.iter().map(|l| l.name.clone()).collect();
-    let mut w = LongCsvWriter::new(Vec::new(), legs).unwrap();
-    let report = run_recorded(
-        &spec,
-        |_| {},
-        |t, tick| {
-            for s in &t.servo {
-                w.servo(s).unwrap();
-            }
-            w.goals(tick.time_s, tick.goals_rad).unwrap();
-        },
-    )
-    .unwrap();
-    (spec, report, w.finish().unwrap())
+    let mut csv = CsvRecorder::new(Vec::new(), "walk.csv".as_ref(), &spec.robot).unwrap();
+    let report = walk_on_sim(&spec, &mut csv, |_| {}).unwrap();
+    (spec, report, csv.finish().unwrap())
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -52,7 +41,7 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 #[test]
-fn issue5_simulator_csv_replays_to_the_live_characteristics() {
+fn simulator_csv_replays_to_the_live_characteristics() {
     let (spec, live, csv) = walk_to_csv();
     let t0 = spec.settle_s;
     let f = spec.params.frequency_hz;
@@ -86,10 +75,10 @@ fn issue5_simulator_csv_replays_to_the_live_characteristics() {
         }
     }
     if let Some(last) = live.cycles.last() {
-        exact.extend(binner.close_through(last.cycle));
+        exact.extend(binner.close_through(last.characteristics.cycle));
     }
     let mut compared = 0;
-    for l in &live.cycles {
+    for l in live.cycles.iter().map(|l| &l.characteristics) {
         let e = exact.iter().find(|e| e.cycle == l.cycle).unwrap();
         for c in Characteristic::ALL {
             match (l.robot.get(c), e.robot.get(c)) {
@@ -108,8 +97,10 @@ fn issue5_simulator_csv_replays_to_the_live_characteristics() {
     // 2. The replay, phase recovered from the LF coxa goal wave.
     let mut cycles: Vec<ReplayCycle> = Vec::new();
     let (summary, _) = replay_csv(csv.as_slice(), "walk.csv", &map, |c| cycles.push(c)).unwrap();
+    // The log starts with the half second of standing before the walk (about 4 % of the
+    // samples), which no cycle covers.
     assert!(
-        summary.phased_share > 0.85,
+        summary.phased_share > 0.80,
         "phased {}",
         summary.phased_share
     );
@@ -126,7 +117,12 @@ fn issue5_simulator_csv_replays_to_the_live_characteristics() {
         );
         let k = ((r.start_s - t0) * f).round() as i64;
         lag_s = lag_s.max((r.start_s - (t0 + k as f64 / f)).abs());
-        let Some(l) = live.cycles.iter().find(|l| l.cycle == k) else {
+        let Some(l) = live
+            .cycles
+            .iter()
+            .map(|l| &l.characteristics)
+            .find(|l| l.cycle == k)
+        else {
             continue;
         };
         matched += 1;
@@ -145,7 +141,7 @@ fn issue5_simulator_csv_replays_to_the_live_characteristics() {
         let i = ch.index();
         let mean_err = rel(sums[i][1], sums[i][0]);
         println!(
-            "issue5 sim {:?}: worst per-cycle {:.4}, means {:.4}, start lag ≤ {lag_s:.4} s",
+            "sim CSV replay {:?}: worst per-cycle {:.4}, means {:.4}, start lag ≤ {lag_s:.4} s",
             ch, worst[i], mean_err
         );
         assert!(worst[i] < 0.12, "{ch:?}: per-cycle {}", worst[i]);

@@ -1,8 +1,9 @@
 //! Survey: characteristics, slip, sinkage and current over terrains and gait parameters.
-//! `cargo run --release -p terrastride-sim --example survey -- [duration_s] [seeds]`
+//! `cargo run --release -p terrastride-lab --example survey -- [duration_s] [seeds] [basic]`
 use terrastride_gait::cpg::GaitParams;
+use terrastride_lab::trial::NoObserver;
+use terrastride_lab::walk::{WalkSpec, walk_on_sim};
 use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
-use terrastride_sim::walk::{WalkSpec, run};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -35,7 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     stride_m: sl * 1e-3,
                     frequency_hz: f,
                 };
-                let r = run(&WalkSpec::new(Terrain::builtin(t)?, p, dur, seed), |_| {})?;
+                let spec = WalkSpec::new(Terrain::builtin(t)?, p, dur, seed);
+                let r = walk_on_sim(&spec, &mut NoObserver, |_| {})?;
                 let v = [
                     r.means.resistance.unwrap_or(f64::NAN),
                     r.means.slippage.unwrap_or(f64::NAN),
@@ -43,7 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     r.feet.mean_slip_speed_mps,
                     r.feet.mean_sinkage_m * 1e3,
                     r.distance_m,
-                    r.mean_bus_current_a,
+                    r.mean_bus_current_a.unwrap_or(f64::NAN),
                     r.real_time_factor,
                 ];
                 for k in 0..8 {

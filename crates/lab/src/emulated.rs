@@ -1,11 +1,12 @@
 //! The simulator behind an emulated Dynamixel bus: [`SimServoBackend`] answers the
 //! `terrastride-dxl` emulator's questions about its 18 AX-12A servos from the [`Hexapod`]'s
 //! physics, so that a host talking Protocol 1.0 to a pseudo-terminal drives the simulated
-//! robot and reads the loads of its legs (issue 6).
+//! robot and reads the loads of its legs. It is the one place the simulator and the servo bus
+//! meet, so it lives above both.
 //!
 //! # Clock
 //! The emulator asks with `t_s`, seconds of wall clock since it started. Simulated time is
-//! that clock: before answering, the backend steps the physics (at [`SimConfig::dt_s`](crate::hexapod::SimConfig::dt_s)) until
+//! that clock: before answering, the backend steps the physics (at [`SimConfig::dt_s`]) until
 //! it reaches `t_s` to within half a step, however far that is, so a slow machine answers
 //! late rather than wrongly. How far the physics trailed the clock at worst, how long stepping
 //! took and the resulting real-time factor are kept in the [`SimSnapshot`].
@@ -61,9 +62,9 @@ use terrastride_dxl::emulator::{ServoBackend, ServoCommand, ServoState};
 use terrastride_gait::plant::{Plant, Telemetry};
 use terrastride_gait::robot::{ServoChannel, ServoMap};
 
-use crate::hexapod::Hexapod;
+use terrastride_sim::hexapod::Hexapod;
 #[cfg(doc)]
-use crate::hexapod::SimConfig;
+use terrastride_sim::hexapod::SimConfig;
 
 /// Present Temperature every servo reports, °C.
 pub const TEMPERATURE_C: f64 = 35.0;
