@@ -53,7 +53,7 @@ pub struct WalkArgs {
     /// builtin:phantomx`.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
-    // --record, --live: a walk's log has no cycle records; it is for viewing, not replay.
+    // --record, --live: a walk's log is for viewing; replay re-runs adapt, characterise and run logs.
     #[command(flatten)]
     pub streams: crate::experiments::StreamArgs,
 }

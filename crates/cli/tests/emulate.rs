@@ -1,4 +1,4 @@
-//! `terrastride emulate` (issue 6): the simulated PhantomX's servos on a pseudo-terminal,
+//! `terrastride emulate`: the simulated PhantomX's servos on a pseudo-terminal,
 //! found by `terrastride scan` and read by the bus, as its `--help` teaches.
 #![cfg(unix)]
 
@@ -9,7 +9,7 @@ use std::time::Duration;
 use terrastride_dxl::bus::{BusConfig, SerialBus};
 
 #[test]
-fn issue6_emulate_serves_the_simulated_robot_to_scan_and_the_bus() {
+fn emulate_serves_the_simulated_robot_to_scan_and_the_bus() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_terrastride"))
         .args(["emulate", "--terrain", "concrete", "--duration", "2.5"])
         .args(["--silent", "7", "--json"])

@@ -1,4 +1,4 @@
-//! Issue 2: `terrastride fit` reads the SciPy oracle file as it is and matches SciPy.
+//! `terrastride fit` reads the SciPy oracle file as it is and matches SciPy.
 
 use serde_json::Value;
 use std::path::PathBuf;
@@ -46,17 +46,17 @@ fn check_fits(ours: &Value) {
 }
 
 #[test]
-fn issue2_fit_matches_scipy_costs() {
+fn fit_matches_scipy_costs() {
     check_fits(&run_fit(&[]));
 }
 
 #[test]
-fn issue2_fit_single_start_matches_scipy_costs() {
+fn fit_single_start_matches_scipy_costs() {
     check_fits(&run_fit(&["--single-start"]));
 }
 
 #[test]
-fn issue2_fit_solves_canonical_gait_problem() {
+fn fit_solves_canonical_gait_problem() {
     let ours = run_fit(&["--single-start"]);
     let oracle = oracle();
     let j_ref = oracle["gait_canonical"]["J_trf"].as_f64().unwrap();

@@ -1,4 +1,4 @@
-//! Issue 4: `--live` serves the streams on Foxglove's WebSocket protocol (subprotocol
+//! `--live` serves the streams on Foxglove's WebSocket protocol (subprotocol
 //! `foxglove.sdk.v1`), from the same channels that `--record` writes to MCAP. Built with
 //! `cargo test --workspace --features terrastride/live --test live`.
 #![cfg(feature = "live")]
@@ -144,7 +144,7 @@ fn subscribe(ws: &mut Client, id: u32, channel: u64) {
 }
 
 #[test]
-fn issue4_live_walk_serves_the_recorded_streams_to_a_foxglove_client() {
+fn live_walk_serves_the_recorded_streams_to_a_foxglove_client() {
     let log = temp_file("live-walk.mcap");
     let (server, url) = Server::start(&walk("2", &["--record", log.to_str().unwrap()]));
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
@@ -197,7 +197,7 @@ fn issue4_live_walk_serves_the_recorded_streams_to_a_foxglove_client() {
 }
 
 #[test]
-fn issue4_live_characterise_announces_every_trial() {
+fn live_characterise_announces_every_trial() {
     let (server, url) = Server::start(&[
         "characterise",
         "--terrain",

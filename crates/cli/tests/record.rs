@@ -1,11 +1,11 @@
-//! Issue 4: `--record FILE.mcap` on `walk`, `adapt` and `characterise`, and `replay
+//! `--record FILE.mcap` on `walk`, `adapt` and `characterise`, and `replay
 //! FILE.mcap` from the CLI.
 
 mod common;
 use common::{temp_file, terrastride, walk};
 
 #[test]
-fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
+fn cli_walk_records_mcap_and_replay_explains_what_it_replays() {
     let log = temp_file("walk.mcap");
     let l = log.to_str().unwrap();
     let o = terrastride(&walk("2", &["--record", l]));
@@ -52,7 +52,7 @@ fn issue4_cli_walk_records_mcap_and_replay_explains_what_it_replays() {
 }
 
 #[test]
-fn issue4_cli_adapt_rejects_out_of_bounds_gaits_with_the_bounds() {
+fn cli_adapt_rejects_out_of_bounds_gaits_with_the_bounds() {
     let o = terrastride(&["adapt", "--terrain", "concrete", "--leg-height", "10"]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
@@ -63,7 +63,7 @@ fn issue4_cli_adapt_rejects_out_of_bounds_gaits_with_the_bounds() {
 }
 
 #[test]
-fn issue4_live_cli_characterise_records_every_trial_and_replay_reruns_them() {
+fn live_cli_characterise_records_every_trial_and_replay_reruns_them() {
     let log = temp_file("sweep.mcap");
     let l = log.to_str().unwrap();
     // The smallest sweep: one leg height, one stride, two measured cycles each.
@@ -147,7 +147,7 @@ fn issue4_live_cli_characterise_records_every_trial_and_replay_reruns_them() {
 
 #[cfg(not(feature = "live"))]
 #[test]
-fn issue4_live_without_the_feature_says_how_to_build_it() {
+fn live_without_the_feature_says_how_to_build_it() {
     let o = terrastride(&walk("1", &["--live"]));
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);

@@ -1,10 +1,13 @@
-//! `terrastride replay` (issue 5): dispatch on the extension, text/JSON/--out outputs, errors.
+//! `terrastride replay`: dispatch on the extension, text/JSON/--out outputs, errors.
 
 use std::path::PathBuf;
 use std::process::Command;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("issue5-cli-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "terrastride-replay-cli-{}-{name}",
+        std::process::id()
+    ));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -43,7 +46,7 @@ fn quadruped_csv(dir: &std::path::Path) -> PathBuf {
 }
 
 #[test]
-fn issue5_cli_replay_csv_writes_text_json_csv_and_plots() {
+fn cli_replay_csv_writes_text_json_csv_and_plots() {
     let dir = tmp("ok");
     let log = quadruped_csv(&dir);
     let out_dir = dir.join("out");
@@ -97,7 +100,7 @@ fn issue5_cli_replay_csv_writes_text_json_csv_and_plots() {
 }
 
 #[test]
-fn issue5_cli_replay_errors_name_the_place_and_the_extension() {
+fn cli_replay_errors_name_the_place_and_the_extension() {
     let dir = tmp("err");
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "time_s,FL_hip_load\n0,1\n").unwrap();
@@ -114,7 +117,7 @@ fn issue5_cli_replay_errors_name_the_place_and_the_extension() {
         "{e}"
     );
 
-    // A missing MCAP log names the file (issue 4 replays MCAP).
+    // A missing MCAP log names the file (replay reads MCAP too).
     let o = terrastride(&["replay", "log.mcap"]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);

@@ -1,4 +1,4 @@
-//! Issue 6: `terrastride run` on an emulated Dynamixel bus (a pseudo-terminal), with faults.
+//! `terrastride run` on an emulated Dynamixel bus (a pseudo-terminal), with faults.
 
 mod common;
 
@@ -47,7 +47,7 @@ fn torque_enabled(em: &Emulator, id: u8) -> bool {
 }
 
 #[test]
-fn issue6_run_refuses_to_move_when_a_servo_is_missing() {
+fn run_refuses_to_move_when_a_servo_is_missing() {
     let _one_at_a_time = common::realtime_lock();
     let config = EmulatorConfig {
         ids: (1..=17).collect(),
@@ -70,7 +70,7 @@ fn issue6_run_refuses_to_move_when_a_servo_is_missing() {
 }
 
 #[test]
-fn issue6_run_stops_safely_on_an_overloaded_servo() {
+fn run_stops_safely_on_an_overloaded_servo() {
     let _one_at_a_time = common::realtime_lock();
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let port = em.port_path().unwrap().to_string();
@@ -108,12 +108,12 @@ fn issue6_run_stops_safely_on_an_overloaded_servo() {
     );
 }
 
-/// The issue's end-to-end test: the simulated PhantomX behind an emulated bus on a
+/// The end-to-end test: the simulated PhantomX behind an emulated bus on a
 /// pseudo-terminal, 10 % of replies corrupted on every servo and one servo silent for 2 s
 /// mid-walk. `terrastride run --adapt --record` must keep walking for the whole duration,
 /// report the faults, adapt, record every sample that arrived, and replay bit for bit.
 #[test]
-fn issue6_run_walks_adapts_and_logs_through_corrupted_and_silent_servos() {
+fn run_walks_adapts_and_logs_through_corrupted_and_silent_servos() {
     let _one_at_a_time = common::realtime_lock();
     let terrain = terrastride_sim::terrain::Terrain::builtin("concrete").unwrap();
     let hexapod = terrastride_lab::sim::hexapod(terrain, 3).unwrap();
@@ -210,7 +210,7 @@ fn issue6_run_walks_adapts_and_logs_through_corrupted_and_silent_servos() {
 }
 
 #[test]
-fn issue6_run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
+fn run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
     let _one_at_a_time = common::realtime_lock();
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let port = em.port_path().unwrap().to_string();

@@ -1,4 +1,4 @@
-//! `terrastride scan` against the AX-12A emulator on a pseudo-terminal (issue 6).
+//! `terrastride scan` against the AX-12A emulator on a pseudo-terminal.
 
 use std::process::Command;
 
@@ -13,7 +13,7 @@ fn scan(args: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn issue6_scan_lists_the_emulated_servos() {
+fn scan_lists_the_emulated_servos() {
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let port = em.port_path().unwrap().to_owned();
     em.set_faults(9, ServoFaults::overload());
@@ -36,7 +36,7 @@ fn issue6_scan_lists_the_emulated_servos() {
 }
 
 #[test]
-fn issue6_scan_at_the_wrong_baud_finds_nothing_and_says_why() {
+fn scan_at_the_wrong_baud_finds_nothing_and_says_why() {
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let port = em.port_path().unwrap().to_owned();
     let out = scan(&["--port", &port, "--baud", "57600", "--last-id", "3"]);
@@ -47,7 +47,7 @@ fn issue6_scan_at_the_wrong_baud_finds_nothing_and_says_why() {
 }
 
 #[test]
-fn issue6_scan_reports_a_missing_port() {
+fn scan_reports_a_missing_port() {
     let out = scan(&["--port", "/dev/terrastride-no-such-port"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);

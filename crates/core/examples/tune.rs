@@ -1,4 +1,5 @@
-//! Parameter study of the Dual EKF on the issue-2 synthetic plant (developer tool).
+//! Parameter study of the Dual EKF on the synthetic plant of
+//! `tests/dual_ekf_synthetic.rs` (developer tool).
 //! `TS_<FIELD>=value cargo run --release -p terrastride-core --example tune -- noise seeds`
 use terrastride_core::characteristics::PerCharacteristic;
 use terrastride_core::dual_ekf::{

@@ -1,4 +1,4 @@
-//! Phase binning and per-cycle characteristics (paper §3.1–3.2, DESIGN.md §3.2).
+//! Phase binning and per-cycle characteristics (paper §3.1–3.2).
 //!
 //! [`PhaseBinner`] sorts servo samples by leg, joint role and section of the leg's own gait
 //! phase ([`Section`]: lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°, 360°)`), keeps a

@@ -1,4 +1,5 @@
-//! The Dual Extended Kalman Filter of the paper (§3.3, Fig. 4), made to work (DESIGN.md §3.4).
+//! The Dual Extended Kalman Filter of the paper (§3.3, Fig. 4), made to work (see "What makes it
+//! converge" below).
 //!
 //! Two coupled filters run once per gait cycle `k`:
 //!
@@ -25,15 +26,15 @@
 //!    ([`GaitCorrection::Direct`]) `y = P* − P`, `H = I`. Either way `P` is then projected
 //!    onto the bounds and sent to the CPG.
 //!
-//! What makes it converge (DESIGN.md §3.4 — the paper's scheme taken literally locks into a
-//! wrong basin within a few cycles):
+//! What makes it converge (the paper's scheme taken literally locks into a wrong basin within a
+//! few cycles):
 //! - the multi-start by variable projection (fix 1),
 //! - process noise `Q_θ = (0.1 · prior sd)²` so the model can move (fix 2),
 //! - a dither on the walked gait that never dies out (fix 3), with signs cycling
-//!   `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general). DESIGN.md writes it
-//!   `d = max(0.1 · 0.93^k, 0.03) · range`, reflected where `P + d` would leave the bounds;
-//!   on the issue-2 synthetic plant that misses every one of the issue's four campaigns in
-//!   its worst case, for two reasons found in session 5–6:
+//!   `(+,+), (+,−), (−,−), (−,+)` (a Gray code in general). In its plain form,
+//!   `d = max(0.1 · 0.93^k, 0.03) · range` reflected where `P + d` would leave the bounds, it
+//!   misses the criteria of every one of the four campaigns on the synthetic plant of
+//!   `tests/dual_ekf_synthetic.rs` in its worst case, for two reasons:
 //!   - *On a bound the reflected dither walks the same point `d` inside it every cycle*, so
 //!     the slope there goes unmeasured, and in a corner every cycle walks the same gait: the
 //!     window fills with one point and the models never learn the slope that would lead out
@@ -48,9 +49,9 @@
 //!   The default therefore starts wider and decays slower, `max(0.2 · 0.97^k, 0.05)`,
 //!   centred at the bounds, with a 40-cycle trend window (with 25, the cot worst case at 1 %
 //!   noise was 16.6 %: the trend's AIC gate, passed by noise now and then, threw `P*` about
-//!   in the flat S_L direction late in a run). All four campaigns then meet the issue's criteria (`tests/dual_ekf_synthetic.rs`:
-//!   worst P error at cycle 60, 1 % noise: torque 5.8 %, cot 9.2 %). Short trials judged
-//!   on how soon the gait settles use DESIGN.md's schedule,
+//!   in the flat S_L direction late in a run). All four campaigns then meet their criteria
+//!   (`tests/dual_ekf_synthetic.rs`: worst P error at cycle 60, 1 % noise: torque 5.8 %, cot
+//!   9.2 %). Short trials judged on how soon the gait settles use the plain schedule,
 //!   [`DualEkfConfig::with_fast_settling`]: on the simulated robot, whose models misfit,
 //!   the wider dither injects variance that the flat L_H direction turns into wander, and
 //!   of the 20 `cot` trials of `reproduce` one missed convergence within 45 cycles and one
@@ -144,15 +145,15 @@ pub enum GaitCorrection {
     Direct,
 }
 
-/// What the excitation dither does near a bound (DESIGN.md §3.4, fix 3; see the module docs
-/// for what each costs). [`DualEkfConfig::new`] takes [`DitherAtBound::Centre`]; the
-/// `Default` (and serde default) is [`DitherAtBound::Reflect`], what a configuration saved
-/// before the field existed walked.
+/// What the excitation dither does near a bound (fix 3 of the module docs, a dither that never
+/// dies out; see there for what each costs). [`DualEkfConfig::new`] takes
+/// [`DitherAtBound::Centre`]; the `Default` (and serde default) is [`DitherAtBound::Reflect`],
+/// what a configuration saved before the field existed walked.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DitherAtBound {
-    /// DESIGN.md's rule: where `P + d` would leave the bounds, walk `P − d`. On a bound both
-    /// signs then walk the same point, `d` inside it, so that parameter stops varying and,
+    /// The plain rule of fix 3: where `P + d` would leave the bounds, walk `P − d`. On a bound
+    /// both signs then walk the same point, `d` inside it, so that parameter stops varying and,
     /// once the window holds only such cycles, the models learn nothing more about it.
     #[default]
     Reflect,
@@ -163,8 +164,8 @@ pub enum DitherAtBound {
     Centre,
 }
 
-/// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills the defaults (DESIGN.md §3.4,
-/// with the wider, centred dither of the module docs, fix 3).
+/// Configuration of the Dual EKF; [`DualEkfConfig::new`] fills the defaults (the fixes of the
+/// module docs, with the wider, centred dither of fix 3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DualEkfConfig {
     /// Lower bounds of the gait parameters, mm.
@@ -175,9 +176,10 @@ pub struct DualEkfConfig {
     pub objective: Objective,
     /// Corrective-term form of the gait EKF.
     pub correction: GaitCorrection,
-    /// Sliding window of observations per model (W). DESIGN.md §3.4 suggests 30; on the
-    /// issue-2 synthetic plant 60 halved the worst-case gait error (8.7 % → 6 % of the range at
-    /// 1 % noise, objective gap at cycle 40 from 4.5 % to 0.2 %), so 60 is the default.
+    /// Sliding window of observations per model (W). On the synthetic plant of
+    /// `tests/dual_ekf_synthetic.rs`, 60 rather than 30 halved the worst-case gait error
+    /// (8.7 % → 6 % of the range at 1 % noise, objective gap at cycle 40 from 4.5 % to 0.2 %),
+    /// so 60 is the default.
     pub window: usize,
     /// Observations needed before a model is fitted and used.
     pub min_observations: usize,
@@ -236,10 +238,10 @@ pub enum ConfigError {
 }
 
 impl DualEkfConfig {
-    /// The defaults for the given bounds and objective, validated: DESIGN.md §3.4's, but for
-    /// the dither (`max(0.2 · 0.97^k, 0.05)` of the range, centred at the bounds), the
-    /// trend window (40) and the window (60); see the module docs and
-    /// [`DualEkfConfig::with_fast_settling`] for DESIGN.md's own dither.
+    /// The defaults for the given bounds and objective, validated: the fixes of the module
+    /// docs, with the wider dither (`max(0.2 · 0.97^k, 0.05)` of the range, centred at the
+    /// bounds), a trend window of 40 and a window of 60; see the module docs, and
+    /// [`DualEkfConfig::with_fast_settling`] for the plain dither of fix 3.
     pub fn new(
         lower_mm: Vec<f64>,
         upper_mm: Vec<f64>,
@@ -275,12 +277,13 @@ impl DualEkfConfig {
     }
 
     /// The excitation schedule for short trials judged on how soon the gait settles (the
-    /// paper's adaptation trials, `terrastride-lab`): DESIGN.md §3.4's fix 3 as written,
+    /// paper's adaptation trials, `terrastride-lab`): fix 3 in its plain form,
     /// `d = max(0.1 · 0.93^k, 0.03) · range` reflected at the bounds, and a 25-cycle trend
     /// window. It explores less than [`DualEkfConfig::new`]'s schedule, so the nominal gait
     /// settles sooner (on the simulated robot every `cot` trial of `reproduce` converged
     /// within the paper's 42.9 s), but on a flat objective it settles less accurately (the
-    /// issue-2 synthetic campaigns at 1 % noise, worst P error in % of the range: torque 13
+    /// synthetic campaigns of `tests/dual_ekf_synthetic.rs` at 1 % noise, worst P error in %
+    /// of the range: torque 13
     /// against the default's 5.8, cot 74 against 9.2; see the module docs, fix 3).
     pub fn with_fast_settling(mut self) -> Self {
         self.dither_initial = 0.1;
@@ -1164,8 +1167,9 @@ impl DualEkf {
             z: data.z,
         };
         // The stack is scored by χ² alone: a model column that fits the cost of transport
-        // better is kept however little it adds (AIC here left the issue-2 synthetic plant's
-        // flat S_L optimum on a bound: median P error 8 % against 5 %).
+        // better is kept however little it adds (AIC here left the flat S_L optimum of the
+        // synthetic plant of `tests/dual_ekf_synthetic.rs` on a bound: median P error 8 %
+        // against 5 %).
         let models_only = ColumnKinds {
             nonneg: ready.len(),
             free: 0,
@@ -1368,7 +1372,7 @@ mod tests {
     /// every cycle; the centred one walks `lo`/`lo + 2d` and `hi − 2d`/`hi`, each sign
     /// half the time, and never leaves the bounds (floor 3 % and the largest, 50 %).
     #[test]
-    fn issue2_centred_dither_keeps_a_corner_excited() {
+    fn centred_dither_keeps_a_corner_excited() {
         for floor in [0.03, 0.5] {
             let mut cfg =
                 DualEkfConfig::new(vec![20.0, 20.0], vec![50.0, 240.0], Objective::Cot).unwrap();
@@ -1403,7 +1407,7 @@ mod tests {
 
     /// A configuration serialised before `dither_at_bound` existed still loads, reflected.
     #[test]
-    fn issue2_config_without_dither_at_bound_deserialises_as_reflect() {
+    fn config_without_dither_at_bound_deserialises_as_reflect() {
         let cfg = DualEkfConfig::new(vec![20.0], vec![50.0], Objective::Cot)
             .unwrap()
             .with_fast_settling();
@@ -1416,7 +1420,7 @@ mod tests {
     /// The trend written as two power laws plus a constant is `γ u² + λ u` exactly, and each
     /// power-law term stays ≥ 1 on the bounds (the gait solver needs positive terms).
     #[test]
-    fn issue4_trend_power_laws_equal_the_quadratic_and_stay_positive() {
+    fn trend_power_laws_equal_the_quadratic_and_stay_positive() {
         let mut rng = SmallRng::seed_from_u64(4);
         let model = PowerLawModel::new(ModelForm::Direct, 2);
         for _ in 0..200 {

@@ -4,14 +4,14 @@
 //! `n m` of them per evaluation of a fit's residuals, `ln P` taken once per fit). Called once
 //! per element through the platform's library, `exp` cannot be vectorised and costs a call and
 //! an error-handling wrapper each time (13 % of a fit of trf_case0's resistance on glibc,
-//! session 7's profile). This module is an `exp` in plain IEEE arithmetic (no fused
+//! by a profile). This module is an `exp` in plain IEEE arithmetic (no fused
 //! multiply–add, which Rust never contracts to), so [`exp_scaled`] runs over a slice without
 //! a call per element (about twice as fast as glibc's per element here), and every platform
 //! (glibc, musl, macOS, the `libm` crate without `std`) gives the same bits for it. A fit
 //! still meets the platform in `ln P` (`sqrt` is correctly rounded everywhere; `ln` is the
 //! platform's). No well-kept crate offers such an `exp`:
 //! `libm` is a port of FreeBSD's (correct, but slower than glibc's here), and SIMD crates'
-//! `exp` (the `wide` crate's, session 7) were no faster on baseline x86-64.
+//! `exp` (the `wide` crate's) were no faster on baseline x86-64.
 //!
 //! # Algorithm (Tang, "Table-driven implementation of the exponential function in IEEE
 //! floating-point arithmetic", ACM TOMS 15(2), 1989)

@@ -1,4 +1,4 @@
-//! Fitting the terrain models to data (DESIGN.md §3.4, "model-parameter EKF").
+//! Fitting the terrain models to data (the update of the Dual EKF's model-parameter EKFs).
 //!
 //! Three pieces:
 //! - [`FitProblem`]: the weighted, optionally regularised least-squares problem
@@ -10,7 +10,7 @@
 //!   (default 25 per exponent over `[−3, 3]`) each solved by bounded weighted linear least
 //!   squares gives a global view of the cost and a start in the right basin. This is what keeps
 //!   the fit out of the trap in which a coefficient sits at its 0 bound where the exponent's
-//!   gradient vanishes (DESIGN.md §3.4, fix 1).
+//!   gradient vanishes (fix 1 in the [`crate::dual_ekf`] module docs).
 //! - [`fit_multistart`]: the TRF from the variable-projection start and from a caller's start,
 //!   keeping the lower cost.
 //!
@@ -287,7 +287,7 @@ pub fn fit_trf(
 
 /// Fit from the variable-projection start and from `x0`; keep the lower cost.
 ///
-/// `exponent_grid` is the number of grid points per exponent (25 in DESIGN.md §3.4); `0`
+/// `exponent_grid` is the number of grid points per exponent (the Dual EKF's default is 25); `0`
 /// skips the grid and runs from `x0` alone.
 pub fn fit_multistart(
     model: PowerLawModel,

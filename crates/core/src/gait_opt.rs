@@ -1,4 +1,5 @@
-//! The gait problem: `P* = argmin_P Σ_k w_k C_k(P; θ_k)` inside box bounds (DESIGN.md §3.4).
+//! The gait problem: `P* = argmin_P Σ_k w_k C_k(P; θ_k)` inside box bounds (the
+//! gait-parameter EKF's target, paper §3.3).
 //!
 //! Every model of Eq. 1 is monotone in each gait parameter, so the objective is a sum of
 //! monotone curves pulling in different directions, often very flat near its minimum (moving

@@ -6,7 +6,7 @@
 //! recorded log, and gives bit-identical results for identical inputs.
 //!
 //! The method is that of Williamson, Kottege and Moghadam, "Terrain Characterisation and Gait
-//! Adaptation by a Hexapod Robot" (ACRA 2016), made precise by the project's `DESIGN.md` §3:
+//! Adaptation by a Hexapod Robot" (ACRA 2016), made precise where the paper leaves it open:
 //!
 //! | module | paper | what it does |
 //! | --- | --- | --- |

@@ -1,4 +1,4 @@
-//! Power-law terrain models (paper Eq. 1, DESIGN.md §3.3).
+//! Power-law terrain models (paper Eq. 1).
 //!
 //! For `n` gait parameters `P = (P_1 … P_n)` in millimetres and parameters
 //! `θ = (a_11, a_12, a_21, a_22, …, a_n1, a_n2, a_0)` (length `2n + 1`):
@@ -51,7 +51,7 @@ pub struct PowerLawModel {
     pub n_gait: usize,
 }
 
-/// Default bounds on θ (DESIGN.md §3.3): `a_i1 ∈ [0, 100]`, `a_i2 ∈ [−3, 3]`, `a_0 ∈ [−10, 10]`.
+/// Default bounds on θ: `a_i1 ∈ [0, 100]`, `a_i2 ∈ [−3, 3]`, `a_0 ∈ [−10, 10]`.
 pub const COEFFICIENT_BOUNDS: (f64, f64) = (0.0, 100.0);
 /// Bounds on each exponent `a_i2`.
 pub const EXPONENT_BOUNDS: (f64, f64) = (-3.0, 3.0);
@@ -69,7 +69,8 @@ impl PowerLawModel {
         2 * self.n_gait + 1
     }
 
-    /// Lower and upper bounds on θ (DESIGN.md §3.3).
+    /// Lower and upper bounds on θ ([`COEFFICIENT_BOUNDS`], [`EXPONENT_BOUNDS`] and
+    /// [`OFFSET_BOUNDS`]).
     pub fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
         let mut lb = Vec::with_capacity(self.n_params());
         let mut ub = Vec::with_capacity(self.n_params());

@@ -1,4 +1,4 @@
-//! Time-invariant gait phase (paper §3.1, DESIGN.md §3.1).
+//! Time-invariant gait phase (paper §3.1).
 //!
 //! The gait phase maps every timestamp onto one period of the reference joint's motion, so
 //! that data taken at different speeds, at 20 Hz, or with gaps, lands on the same part of the

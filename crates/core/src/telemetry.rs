@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The role a joint plays in the characteristics (DESIGN.md §3.2).
+/// The role a joint plays in the characteristics (paper §3.2).
 ///
 /// `Coxa` is the fore–aft swing joint (resistance, slippage), `Femur` the lifting joint
 /// (sinkage), `Tibia` the knee. Foreign robots map their joints onto these roles.
@@ -49,7 +49,8 @@ pub struct ServoSample {
     pub leg: u8,
     /// Joint role within the leg.
     pub joint: JointRole,
-    /// Signed joint load in N·m (AX-12A present load converted, see DESIGN.md §3.2).
+    /// Signed joint load in N·m (AX-12A present load converted: 0–1023 = 0–100 % of the
+    /// stall torque, bit 10 the direction).
     pub load_nm: f64,
     /// Measured joint position in radians, if the reading carried one.
     pub position_rad: f64,

@@ -1,4 +1,4 @@
-//! Phase binner and per-cycle characteristics (DESIGN.md §3.2) against synthetic loads whose
+//! Phase binner and per-cycle characteristics (paper §3.2) against synthetic loads whose
 //! per-section means are known per leg and joint.
 //!
 //! Run with `--nocapture` to see coverage, availability and interval widths.

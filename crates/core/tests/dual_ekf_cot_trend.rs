@@ -1,16 +1,17 @@
-//! Issue 4: the `cot` objective finds an interior optimum that no non-negative stack of the
+//! The `cot` objective finds an interior optimum that no non-negative stack of the
 //! separable, monotone power-law models can place.
 //!
 //! The synthetic plant's characteristics are power laws (as in `dual_ekf_synthetic.rs`), all
 //! rising with L_H, but its cost of transport has its own shape, like the simulated carpet's: convex in L_H with
 //! the minimum inside the bounds (L_H = 32 mm), falling as 1/S_L (minimum on the S_L bound).
 //! The filter sees only noisy measurements at the gaits it walked. Measured over these 12
-//! seeds after 45 cycles with the filter's defaults (session 6): without the trend the median
+//! seeds after 45 cycles with the filter's defaults: without the trend the median
 //! gap to the optimum is 0.92 % and one seed ends on the L_H bound (9.8 %); with it the
 //! median is below 0.01 %, the worst 0.05 %, and no seed stays on the bound. (With the
-//! reflected dither of sessions 3–5 it was 3.2 % and 4 seeds on the bound without the trend,
-//! 0.24 % and one seed with it.) Which seeds the plain stack leaves on the bound moves with
-//! the rounding of the fits, so the test asserts the medians and the trend's worst case.
+//! reflected dither, `DitherAtBound::Reflect`, it was 3.2 % and 4 seeds on the bound without
+//! the trend, 0.24 % and one seed with it.) Which seeds the plain stack leaves on the bound
+//! moves with the rounding of the fits, so the test asserts the medians and the trend's worst
+//! case.
 
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
@@ -79,7 +80,7 @@ fn gap_after(with_trend: bool, seed: u64, cycles: usize) -> (f64, Vec<f64>) {
 }
 
 #[test]
-fn issue4_cot_trend_finds_an_interior_leg_height_optimum() {
+fn cot_trend_finds_an_interior_leg_height_optimum() {
     let mut with = Vec::new();
     let mut without = Vec::new();
     let (mut trapped, mut trapped0) = (0, 0);

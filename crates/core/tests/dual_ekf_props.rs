@@ -1,4 +1,4 @@
-//! Issue 2: whatever the input — NaN, ±∞, spikes, zeros, negative values, walked gaits out of
+//! Whatever the input — NaN, ±∞, spikes, zeros, negative values, walked gaits out of
 //! bounds — the Dual EKF never panics, never holds a non-finite state, and never leaves the
 //! bounds.
 
@@ -131,13 +131,13 @@ fn check(objective: Objective, centred: bool, dither_floor: f64, cycles: &[WildC
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
     #[test]
-    fn issue2_dual_ekf_survives_any_input_torque(cycles in proptest::collection::vec(cycle(), 1..14),
+    fn dual_ekf_survives_any_input_torque(cycles in proptest::collection::vec(cycle(), 1..14),
                                                  centred in any::<bool>(), floor in dither_floor()) {
         check(Objective::Torque { weights: PerCharacteristic { slippage: 2.0, sinkage: 3.0, resistance: 1.0 } }, centred, floor, &cycles);
     }
 
     #[test]
-    fn issue2_dual_ekf_survives_any_input_cot(cycles in proptest::collection::vec(cycle(), 1..14),
+    fn dual_ekf_survives_any_input_cot(cycles in proptest::collection::vec(cycle(), 1..14),
                                               centred in any::<bool>(), floor in dither_floor()) {
         check(Objective::Cot, centred, floor, &cycles);
     }

@@ -1,8 +1,8 @@
-//! Issue 2: the Dual EKF on a synthetic plant. Characteristics are drawn from known power-law
+//! The Dual EKF on a synthetic plant. Characteristics are drawn from known power-law
 //! models plus multiplicative Gaussian noise; the filter sees only the noisy measurements at
 //! the gaits it walked. 20 seeds × 3 starts × 2 weightings, for each objective and noise level.
 //!
-//! Criteria (issue 2): at 1 % noise, after 60 cycles the nominal gait is within 5 % of the
+//! Criteria: at 1 % noise, after 60 cycles the nominal gait is within 5 % of the
 //! range of the true optimum in the median and 10 % in every run, and the objective gap at
 //! cycle 40 is at most 2.5 %; at 3 % noise, the median is within 10 % at cycle 60 and the gap
 //! at most 5 %. P error is the largest per-parameter error over the range.
@@ -212,7 +212,7 @@ fn campaign(schedule: Schedule, objective_cot: bool, noise: f64) -> Campaign {
     c
 }
 
-/// The issue's criteria at 1 % noise: median P error at cycle 60 ≤ 5 % of the range, every
+/// The criteria at 1 % noise: median P error at cycle 60 ≤ 5 % of the range, every
 /// run ≤ 10 %, objective gap at cycle 40 ≤ 2.5 %.
 fn assert_criteria_1pct(c: &Campaign) {
     assert!(
@@ -224,7 +224,7 @@ fn assert_criteria_1pct(c: &Campaign) {
     );
 }
 
-/// The issue's criteria at 3 % noise: median P error at cycle 60 ≤ 10 %, objective gap at
+/// The criteria at 3 % noise: median P error at cycle 60 ≤ 10 %, objective gap at
 /// cycle 40 ≤ 5 % in every run.
 fn assert_criteria_3pct(c: &Campaign) {
     assert!(
@@ -235,9 +235,9 @@ fn assert_criteria_3pct(c: &Campaign) {
     );
 }
 
-// The issue's criteria, with the filter's defaults: a dither of 20 % of the range decaying by
+// The criteria, with the filter's defaults: a dither of 20 % of the range decaying by
 // 0.97 per cycle to a 5 % floor, centred at the bounds, and a 40-cycle trend window (see the
-// `dual_ekf` module docs, fix 3). Session 6 measured (median / worst P error at cycle 60,
+// `dual_ekf` module docs, fix 3). Measured (median / worst P error at cycle 60,
 // worst objective gap at cycle 40): torque 1 %: 1.2 / 5.8 / 0.09 %; torque 3 %: 3.5 / 17 /
 // 1.7 %; cot 1 %: 2.2 / 9.2 / 0.86 %; cot 3 %: 7.6 / 27 / 1.5 %. The thin margin is the cot
 // worst case at 1 % noise (9.2 % against 10 %). The campaigns are deterministic (fixed
@@ -245,22 +245,22 @@ fn assert_criteria_3pct(c: &Campaign) {
 // re-measured, not noise.
 
 #[test]
-fn issue2_criteria_torque_1pct() {
+fn torque_1pct_meets_the_criteria() {
     assert_criteria_1pct(&campaign(Schedule::Default, false, 0.01));
 }
 
 #[test]
-fn issue2_criteria_torque_3pct() {
+fn torque_3pct_meets_the_criteria() {
     assert_criteria_3pct(&campaign(Schedule::Default, false, 0.03));
 }
 
 #[test]
-fn issue2_criteria_cot_1pct() {
+fn cot_1pct_meets_the_criteria() {
     assert_criteria_1pct(&campaign(Schedule::Default, true, 0.01));
 }
 
 #[test]
-fn issue2_criteria_cot_3pct() {
+fn cot_3pct_meets_the_criteria() {
     assert_criteria_3pct(&campaign(Schedule::Default, true, 0.03));
 }
 
@@ -269,7 +269,7 @@ fn issue2_criteria_cot_3pct() {
 // corner by the reflected dither). What it does meet is guarded here.
 
 #[test]
-fn issue2_fast_settling_torque_1pct_median_and_gap() {
+fn fast_settling_torque_1pct_meets_the_median_and_gap_criteria() {
     let c = campaign(Schedule::FastSettling, false, 0.01);
     assert!(c.median <= 0.05, "median P error {}", c.median);
     assert!(

@@ -1,4 +1,4 @@
-//! Phase values, sections, leg offsets and the CPG's piecewise phase record (DESIGN.md §3.1).
+//! Phase values, sections, leg offsets and the CPG's piecewise phase record (paper §3.1).
 
 use proptest::prelude::*;
 use rand::rngs::SmallRng;

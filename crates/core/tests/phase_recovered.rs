@@ -1,4 +1,4 @@
-//! Phase recovered from the reference coxa wave (DESIGN.md §3.1): cycle starts against a known
+//! Phase recovered from the reference coxa wave (paper §3.1): cycle starts against a known
 //! truth, clean and under 20 Hz telemetry with drops, periodic gaps, timestamp jitter,
 //! out-of-order arrival, measurement noise, a frequency step and amplitude changes.
 //!

@@ -303,10 +303,10 @@ impl Residuals for Empty {
     fn jacobian(&mut self, _x: &[f64], _jac: &mut DMatrix<f64>) {}
 }
 
-/// Session-5 review: the column-chunked gradient split the Jacobian into chunks of
-/// `8 · m` entries, and `chunks(0)` panics. No residuals is a zero cost at the start.
+/// The column-chunked gradient splits the Jacobian into chunks of `8 · m` entries, and
+/// `chunks(0)` panics. No residuals is a zero cost at the start.
 #[test]
-fn issue2_no_residuals_is_a_zero_cost_not_a_panic() {
+fn no_residuals_is_a_zero_cost_not_a_panic() {
     let r = least_squares_trf(
         &mut Empty,
         &[0.5, -0.25],

@@ -1,5 +1,5 @@
 //! The bounded TRF solver against SciPy's `least_squares(method="trf")` on the project's
-//! oracle fixture (three terrain characteristics, DESIGN.md §3.3).
+//! oracle fixture (three terrain characteristics, `tests/fixtures/trf_case0.json`).
 
 use nalgebra::DMatrix;
 use serde_json::Value;

@@ -1,6 +1,6 @@
 //! Dynamixel Protocol 1.0 for terrastride: drive a PhantomX AX hexapod's 18 AX-12A servos.
 //!
-//! The paper's robot (DESIGN.md §4) is 18 AX-12A servos on one half-duplex TTL bus at up to
+//! The paper's robot is 18 AX-12A servos on one half-duplex TTL bus at up to
 //! 1 Mbit/s, behind a USB2AX, a U2D2 or an ArbotiX-style controller. This crate is everything
 //! terrastride needs to talk to them, in layers:
 //!
@@ -26,7 +26,7 @@
 //!
 //! # Why our own
 //!
-//! The Dynamixel crates on crates.io did not fit (checked 2026-12): `dynamixel2` (0.9) speaks
+//! The Dynamixel crates on the Rust package registry did not fit (checked 2026-12): `dynamixel2` (0.9) speaks
 //! only Protocol 2.0, which the AX-12A does not understand; `rustypot` (1.13) speaks 1.0 but
 //! pulls in `clap`, `env_logger`, `signal-hook`, `paste`, `num_enum` and `proc-macro2` as
 //! unconditional dependencies and offers a blocking `std` bus rather than a sans-IO codec; and

@@ -17,7 +17,8 @@
 //!    factory 500 µs delay). Each reply becomes a [`ServoSample`] stamped with its arrival on
 //!    the plant clock, its load and position converted to the joint's sense by the
 //!    [`ServoMap`]. A READ is tried once ([`DxlPlantConfig::retries`]): a lost sample costs a
-//!    sample, never the phase (DESIGN.md §3.1), and retrying would starve the other servos.
+//!    sample, never the phase (each sample's phase comes from its own timestamp), and retrying
+//!    would starve the other servos.
 //!
 //! Two clocks, both seconds since [`DxlPlant::new`]: samples are stamped with the host's
 //! monotonic clock at their arrival, and the plant clock ([`Plant::time_s`]) is the end of the

@@ -1,4 +1,4 @@
-//! The bus against the emulator (issue 6): all 18 servos on a pseudo-terminal at 1 Mbit/s, and
+//! The bus against the emulator: all 18 servos on a pseudo-terminal at 1 Mbit/s, and
 //! each injected fault reported as what it is.
 
 use std::thread::sleep;
@@ -38,7 +38,7 @@ fn goal_for(id: u8) -> u16 {
 }
 
 #[test]
-fn issue6_bus_reads_and_writes_all_18_servos_on_a_pty() {
+fn bus_reads_and_writes_all_18_servos_on_a_pty() {
     let (_guard, em, mut bus) = pty_rig(BusConfig::default());
 
     let found = bus.scan(0..=30).unwrap();
@@ -119,7 +119,7 @@ fn issue6_bus_reads_and_writes_all_18_servos_on_a_pty() {
 }
 
 #[test]
-fn issue6_bus_reports_silent_servo() {
+fn bus_reports_silent_servo() {
     let (_guard, em, mut bus) = pty_rig(patient());
     em.set_faults(7, ServoFaults::silent());
     let err = bus.read_telemetry(7).unwrap_err();
@@ -147,7 +147,7 @@ fn issue6_bus_reports_silent_servo() {
 }
 
 #[test]
-fn issue6_bus_reports_corrupted_checksum() {
+fn bus_reports_corrupted_checksum() {
     let (_guard, em, mut bus) = pty_rig(patient());
     em.set_faults(3, ServoFaults::corrupt(1.0));
     let err = bus.read_telemetry(3).unwrap_err();
@@ -181,7 +181,7 @@ fn issue6_bus_reports_corrupted_checksum() {
 }
 
 #[test]
-fn issue6_bus_reports_late_reply() {
+fn bus_reports_late_reply() {
     let (_guard, em, mut bus) = pty_rig(BusConfig {
         retries: 0,
         ..patient()
@@ -210,7 +210,7 @@ fn issue6_bus_reports_late_reply() {
 }
 
 #[test]
-fn issue6_bus_reports_overload_flag() {
+fn bus_reports_overload_flag() {
     let (_guard, em, mut bus) = pty_rig(patient());
     bus.write(9, ax12::TORQUE_ENABLE.address, &[1]).unwrap();
     em.set_faults(9, ServoFaults::overload());
@@ -227,7 +227,7 @@ fn issue6_bus_reports_overload_flag() {
 }
 
 #[test]
-fn issue6_servos_at_another_baud_stay_silent() {
+fn servos_at_another_baud_stay_silent() {
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let path = em.port_path().unwrap().to_owned();
     let mut bus = SerialBus::open(
@@ -243,7 +243,7 @@ fn issue6_servos_at_another_baud_stay_silent() {
 }
 
 #[test]
-fn issue6_emulator_protocol_semantics_over_memory() {
+fn emulator_protocol_semantics_over_memory() {
     let (host, servos) = memory_pair();
     let em = Emulator::spawn(
         servos,
@@ -309,7 +309,7 @@ fn issue6_emulator_protocol_semantics_over_memory() {
 /// (BENCHMARKS.md, "Dynamixel bus", quotes `examples/telemetry_rate.rs`). How close depends
 /// on the host's load, so the test holds the bound and round-robin fairness, not a rate.
 #[test]
-fn issue6_round_robin_telemetry_rate_on_a_pty() {
+fn round_robin_telemetry_rate_on_a_pty() {
     let (_guard, _em, mut bus) = pty_rig(BusConfig::default());
     let t = Instant::now();
     while t.elapsed() < Duration::from_millis(500) {
@@ -337,7 +337,7 @@ fn issue6_round_robin_telemetry_rate_on_a_pty() {
 }
 
 #[test]
-fn issue6_extreme_settings_do_not_panic() {
+fn extreme_settings_do_not_panic() {
     let cfg = BusConfig {
         baud: 0,
         timeout_margin: Duration::MAX,

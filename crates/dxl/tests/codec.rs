@@ -1,4 +1,4 @@
-//! Codec tests (issue 6): the e-manual's example packets as known answers, the AX-12A register
+//! Codec tests: the e-manual's example packets as known answers, the AX-12A register
 //! map and conversions, and properties of the encoder and the resynchronising decoder.
 
 use proptest::prelude::*;
@@ -24,7 +24,7 @@ fn one_frame(bytes: &[u8]) -> Frame {
 // ---------------------------------------------------------------- known answers (e-manual)
 
 #[test]
-fn issue6_checksum_example_from_emanual() {
+fn checksum_example_from_emanual() {
     assert_eq!(checksum(0x01, 0x05, 0x03, &[0x0C, 0x64, 0xAA]), 0xDC);
     let p = InstructionPacket::new(0x01, Instruction::write(0x0C, &[0x64, 0xAA]).unwrap());
     assert_eq!(
@@ -34,7 +34,7 @@ fn issue6_checksum_example_from_emanual() {
 }
 
 #[test]
-fn issue6_known_answer_ping() {
+fn known_answer_ping() {
     let p = InstructionPacket::ping(1);
     let wire = [0xFF, 0xFF, 0x01, 0x02, 0x01, 0xFB];
     assert_eq!(p.to_vec().unwrap(), wire);
@@ -46,7 +46,7 @@ fn issue6_known_answer_ping() {
 }
 
 #[test]
-fn issue6_known_answer_read_present_temperature() {
+fn known_answer_read_present_temperature() {
     let p = InstructionPacket::read(1, 0x2B, 1);
     let wire = [0xFF, 0xFF, 0x01, 0x04, 0x02, 0x2B, 0x01, 0xCC];
     assert_eq!(p.to_vec().unwrap(), wire);
@@ -59,7 +59,7 @@ fn issue6_known_answer_read_present_temperature() {
 }
 
 #[test]
-fn issue6_known_answer_broadcast_write_id() {
+fn known_answer_broadcast_write_id() {
     let p = InstructionPacket::new(BROADCAST_ID, Instruction::write(0x03, &[0x01]).unwrap());
     let wire = [0xFF, 0xFF, 0xFE, 0x04, 0x03, 0x03, 0x01, 0xF6];
     assert_eq!(p.to_vec().unwrap(), wire);
@@ -68,7 +68,7 @@ fn issue6_known_answer_broadcast_write_id() {
 }
 
 #[test]
-fn issue6_known_answer_reg_write_action_reset() {
+fn known_answer_reg_write_action_reset() {
     let reg = InstructionPacket::new(1, Instruction::reg_write(0x1E, &[0xF4, 0x01]).unwrap());
     assert_eq!(
         reg.to_vec().unwrap(),
@@ -92,7 +92,7 @@ fn issue6_known_answer_reg_write_action_reset() {
 }
 
 #[test]
-fn issue6_known_answer_sync_write() {
+fn known_answer_sync_write() {
     // ID 0: goal 0x010, speed 0x150; ID 1: goal 0x220, speed 0x360.
     let mut sw = SyncWrite::new(0x1E, 4).unwrap();
     sw.push(0, &[0x10, 0x00, 0x50, 0x01]).unwrap();
@@ -119,7 +119,7 @@ fn issue6_known_answer_sync_write() {
 }
 
 #[test]
-fn issue6_known_answer_status_error_bits() {
+fn known_answer_status_error_bits() {
     // "0xFF 0xFF 0x01 0x02 0x24 0xD8": overload and overheating on ID 1.
     let s = StatusPacket::from_frame(&one_frame(&[0xFF, 0xFF, 0x01, 0x02, 0x24, 0xD8])).unwrap();
     assert_eq!(s.error, StatusError::OVERLOAD | StatusError::OVERHEATING);
@@ -129,7 +129,7 @@ fn issue6_known_answer_status_error_bits() {
 }
 
 #[test]
-fn issue6_instruction_decoding_rejects_malformed() {
+fn instruction_decoding_rejects_malformed() {
     // PING with a parameter.
     let f = Frame {
         id: 1,
@@ -164,7 +164,7 @@ fn issue6_instruction_decoding_rejects_malformed() {
 }
 
 #[test]
-fn issue6_encode_into_short_buffer_is_an_error() {
+fn encode_into_short_buffer_is_an_error() {
     let mut buf = [0u8; 5];
     assert!(InstructionPacket::ping(1).encode(&mut buf).is_err());
 }
@@ -172,7 +172,7 @@ fn issue6_encode_into_short_buffer_is_an_error() {
 // ---------------------------------------------------------------- decoder behaviour
 
 #[test]
-fn issue6_decoder_resyncs_after_garbage() {
+fn decoder_resyncs_after_garbage() {
     let ping_reply = StatusPacket::new(7, StatusError::empty()).to_vec().unwrap();
     // A false header claiming 240 more bytes, then the real packet, then silence.
     let mut input = vec![0x00, 0x13, 0xFF, 0xFF, 0x05, 0xF0, 0x11];
@@ -197,7 +197,7 @@ fn issue6_decoder_resyncs_after_garbage() {
 }
 
 #[test]
-fn issue6_decoder_rescans_inside_a_bad_checksum_frame() {
+fn decoder_rescans_inside_a_bad_checksum_frame() {
     // A corrupted packet whose parameters contain a complete valid packet.
     let inner = StatusPacket::new(9, StatusError::empty()).to_vec().unwrap();
     let mut outer = vec![0xFF, 0xFF, 0x02, (inner.len() + 2) as u8, 0x00];
@@ -220,7 +220,7 @@ fn issue6_decoder_rescans_inside_a_bad_checksum_frame() {
 }
 
 #[test]
-fn issue6_decoder_handles_idle_ff_runs_and_byte_at_a_time() {
+fn decoder_handles_idle_ff_runs_and_byte_at_a_time() {
     let pkt = InstructionPacket::read(4, 36, 8).to_vec().unwrap();
     let mut input = vec![0xFF; 7];
     input.extend_from_slice(&pkt);
@@ -241,7 +241,7 @@ fn issue6_decoder_handles_idle_ff_runs_and_byte_at_a_time() {
 }
 
 #[test]
-fn issue6_decoder_buffer_is_bounded() {
+fn decoder_buffer_is_bounded() {
     let mut dec = Decoder::new();
     let junk: Vec<u8> = (0..10_000u32)
         .map(|i| (i * 7919 % 251) as u8 | 0x80)
@@ -259,7 +259,7 @@ fn issue6_decoder_buffer_is_bounded() {
 // ---------------------------------------------------------------- register map, conversions
 
 #[test]
-fn issue6_register_map_matches_emanual() {
+fn register_map_matches_emanual() {
     use ax12::*;
     let expect = [
         (MODEL_NUMBER_REG, 0, 2),
@@ -319,7 +319,7 @@ fn issue6_register_map_matches_emanual() {
 }
 
 #[test]
-fn issue6_conversions_to_si() {
+fn conversions_to_si() {
     // Position: 300° in 1024 steps (0–1023), centre 512 at exactly 150°.
     assert_eq!(Position::from_raw(0).unwrap().radians(), 0.0);
     let full = Position::from_raw(1023).unwrap().radians();
@@ -470,7 +470,7 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
 
     #[test]
-    fn issue6_instruction_packets_round_trip(p in arb_instruction_packet(),
+    fn instruction_packets_round_trip(p in arb_instruction_packet(),
                                              cuts in prop::collection::vec(any::<usize>(), 0..6)) {
         let wire = p.to_vec().unwrap();
         prop_assert_eq!(wire.len(), p.wire_len().unwrap());
@@ -480,7 +480,7 @@ proptest! {
     }
 
     #[test]
-    fn issue6_status_packets_round_trip(p in arb_status_packet(),
+    fn status_packets_round_trip(p in arb_status_packet(),
                                         cuts in prop::collection::vec(any::<usize>(), 0..6)) {
         let wire = p.to_vec().unwrap();
         let frames = decode_chunked(&mut Decoder::new(), &wire, &cuts);
@@ -491,7 +491,7 @@ proptest! {
     /// Any byte stream: no panic, a bounded buffer, and every frame yielded is genuinely in the
     /// input (re-encoding it gives bytes that occur there).
     #[test]
-    fn issue6_any_byte_stream_never_panics(bytes in prop::collection::vec(
+    fn any_byte_stream_never_panics(bytes in prop::collection::vec(
                                                prop_oneof![3 => any::<u8>(), 1 => Just(0xFFu8)], 0..1500),
                                            cuts in prop::collection::vec(any::<usize>(), 0..20),
                                            max_len in 0u8..=255) {
@@ -513,7 +513,7 @@ proptest! {
 
     /// Garbage without a `FF FF` pair cannot hide a header: the packet is always found.
     #[test]
-    fn issue6_valid_packet_found_after_headerless_garbage(
+    fn valid_packet_found_after_headerless_garbage(
         garbage in prop::collection::vec(any::<u8>(), 0..300),
         p in arb_status_packet(),
         cuts in prop::collection::vec(any::<usize>(), 0..8)) {
@@ -533,7 +533,7 @@ proptest! {
     /// happened to carry a valid checksum (odds 1/256 per false header) swallowed it — the
     /// decoder never loses a packet silently.
     #[test]
-    fn issue6_valid_packet_found_again_after_garbage(
+    fn valid_packet_found_again_after_garbage(
         garbage in prop::collection::vec(prop_oneof![2 => any::<u8>(), 1 => Just(0xFFu8)], 0..300),
         p in arb_status_packet(),
         cuts in prop::collection::vec(any::<usize>(), 0..8)) {
@@ -554,7 +554,7 @@ proptest! {
     }
 
     #[test]
-    fn issue6_telemetry_bytes_round_trip(pos in 0u16..=1023, speed in 0u16..=2047, load in 0u16..=2047,
+    fn telemetry_bytes_round_trip(pos in 0u16..=1023, speed in 0u16..=2047, load in 0u16..=2047,
                                          v in any::<u8>(), t in any::<u8>()) {
         let tel = Telemetry {
             position: Position::from_raw(pos).unwrap(),
@@ -567,7 +567,7 @@ proptest! {
     }
 
     #[test]
-    fn issue6_si_conversions_round_trip(raw in 0u16..=1023, signed in 0u16..=2047) {
+    fn si_conversions_round_trip(raw in 0u16..=1023, signed in 0u16..=2047) {
         let p = Position::from_raw(raw).unwrap();
         prop_assert_eq!(Position::from_radians(p.radians()).unwrap(), p);
         prop_assert_eq!(Position::from_radians_from_center(p.radians_from_center()).unwrap(), p);

@@ -1,4 +1,4 @@
-//! Issue 6: the real robot's `Plant` against the emulator, over an in-memory bus.
+//! The real robot's `Plant` against the emulator, over an in-memory bus.
 
 use terrastride_dxl::ax12;
 use terrastride_dxl::bus::{Bus, BusConfig, memory_pair};
@@ -13,7 +13,7 @@ fn goal_register(em: &Emulator, id: u8) -> u16 {
 }
 
 #[test]
-fn issue6_plant_writes_goals_in_each_servos_sense_and_stamps_samples_on_arrival() {
+fn plant_writes_goals_in_each_servos_sense_and_stamps_samples_on_arrival() {
     let mut robot = RobotDescription::phantomx();
     robot.legs[3].servo_directions = [-1, -1, -1]; // RF mounted the other way round
     let map = robot.servo_map();
@@ -81,7 +81,7 @@ fn issue6_plant_writes_goals_in_each_servos_sense_and_stamps_samples_on_arrival(
 }
 
 #[test]
-fn issue6_plant_asks_for_a_stop_on_a_long_silence_but_not_on_a_short_one() {
+fn plant_asks_for_a_stop_on_a_long_silence_but_not_on_a_short_one() {
     let map = RobotDescription::phantomx().servo_map();
     let (host, servos) = memory_pair();
     let em = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new()).unwrap();

@@ -4,7 +4,7 @@
 //! The CPG integrates one phase variable, the *reference phase* φ ∈ [0, 1) cycles, at the
 //! step frequency f: φ̇ = f. The reference leg is leg 0 (front-left); leg i has the phase
 //! ψᵢ = φ + ½·groupᵢ (mod 1), group 0 or 1 from the robot description. Each leg's cycle has
-//! the sections of the paper (DESIGN.md §3.1): lift ψ ∈ [0, ¼), lower [¼, ½), support [½, 1).
+//! the sections of the paper (§3.1): lift ψ ∈ [0, ¼), lower [¼, ½), support [½, 1).
 //! A cycle of the reference leg starts at the support→lift transition, where its coxa turns
 //! from the backward to the forward sweep. [`TripodCpg::phase`] returns φ and the cycle count
 //! exactly, so the characteristic binner need not recover them from the goal wave.
@@ -20,7 +20,7 @@
 //!   body advances at constant speed.
 //!
 //! a = S_L/4 is the half-sweep: a tripod with duty factor ½ advances twice the foot sweep
-//! (2a) per cycle, S_L = 4a (DESIGN.md §4). u₀ is the offset at which the section began.
+//! (2a) per cycle, S_L = 4a. u₀ is the offset at which the section began.
 //!
 //! # Changing parameters without a jump
 //! [`TripodCpg::set_params`] may be called at any time. The frequency acts at once (φ stays
@@ -105,7 +105,7 @@ impl GaitBounds {
     }
 }
 
-/// A section of a leg's gait phase (DESIGN.md §3.1): the core's definition, so the CPG's
+/// A section of a leg's gait phase (paper §3.1): the core's definition, so the CPG's
 /// sections and the binner's can never disagree.
 pub use terrastride_core::phase::Section;
 

@@ -46,34 +46,27 @@ pub enum IkError {
 #[derive(Clone, Debug, PartialEq, Error)]
 pub enum RobotError {
     /// The TOML did not parse or a field is missing / of the wrong type.
-    #[error("{origin}: {message}")]
+    #[error("{origin}: not a valid robot description")]
     Parse {
         /// File (or built-in name) the text came from.
         origin: String,
-        /// The parser's message, with line and column.
-        message: String,
+        /// The parser's error, with line and column.
+        #[source]
+        source: Box<toml::de::Error>,
     },
     /// A field has a physically impossible value.
-    #[error("{origin}: field `{field}` = {value}: {reason}")]
-    Invalid {
-        /// File the text came from.
-        origin: String,
-        /// Dotted field path.
-        field: String,
-        /// Offending value.
-        value: f64,
-        /// What is required.
-        reason: String,
-    },
+    #[error(transparent)]
+    Invalid(#[from] InvalidField),
     /// The neutral stance cannot be reached.
-    #[error("{origin}: `{field}` is not reachable: {reason}")]
+    #[error("{origin}: `{field}` is not reachable")]
     Unreachable {
         /// File the text came from.
         origin: String,
         /// Field.
         field: String,
-        /// The IK's reason.
-        reason: String,
+        /// Why the inverse kinematics failed.
+        #[source]
+        source: IkError,
     },
 }
 
@@ -103,4 +96,48 @@ pub enum GaitError {
         #[source]
         source: IkError,
     },
+}
+
+/// A field of a description file (a robot, a terrain) with a value it cannot have.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{origin}: field `{field}` = {value}: {reason}")]
+pub struct InvalidField {
+    /// File (or built-in name) the text came from.
+    pub origin: String,
+    /// Dotted field path.
+    pub field: String,
+    /// Offending value (NaN when the field is not a number).
+    pub value: f64,
+    /// What is required, with the unit.
+    pub reason: String,
+}
+
+impl InvalidField {
+    /// `field` of `origin` is `value`, but `reason`.
+    pub fn new(
+        origin: &str,
+        field: impl Into<String>,
+        value: f64,
+        reason: impl Into<String>,
+    ) -> Self {
+        InvalidField {
+            origin: origin.to_string(),
+            field: field.into(),
+            value,
+            reason: reason.into(),
+        }
+    }
+}
+
+/// An error and its sources, joined as the command line prints them (`a: b: c`): for
+/// messages and tests that want the whole cause, not only the outermost context.
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(c) = next {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        next = c.source();
+    }
+    s
 }

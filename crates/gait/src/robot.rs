@@ -12,7 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::RobotError;
+use crate::error::{InvalidField, RobotError};
 use crate::kinematics::LegGeometry;
 
 /// The built-in PhantomX AX Mark II description (TOML source).
@@ -250,9 +250,9 @@ impl RobotDescription {
 
     /// Parse and validate a description. `origin` names the source in errors (a path).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RobotError> {
-        let robot: RobotDescription = toml::from_str(text).map_err(|e| RobotError::Parse {
+        let robot: RobotDescription = toml::from_str(text).map_err(|source| RobotError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            source: Box::new(source),
         })?;
         robot.validate(origin)?;
         Ok(robot)
@@ -260,11 +260,8 @@ impl RobotDescription {
 
     /// Check every physical quantity for sign and consistency.
     pub fn validate(&self, origin: &str) -> Result<(), RobotError> {
-        let bad = |field: &str, value: f64, why: &str| RobotError::Invalid {
-            origin: origin.to_string(),
-            field: field.to_string(),
-            value,
-            reason: why.to_string(),
+        let bad = |field: &str, value: f64, why: &str| {
+            RobotError::Invalid(InvalidField::new(origin, field, value, why))
         };
         let positive = |field: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
@@ -389,11 +386,11 @@ impl RobotDescription {
         // The neutral stance must be reachable by every leg.
         let geometry = self.leg_geometry();
         let neutral = [self.stance.foot_reach, 0.0, -self.stance.foot_depth];
-        if let Err(e) = geometry.inverse(neutral) {
+        if let Err(source) = geometry.inverse(neutral) {
             return Err(RobotError::Unreachable {
                 origin: origin.to_string(),
                 field: "stance".to_string(),
-                reason: e.to_string(),
+                source,
             });
         }
         Ok(())

@@ -1,8 +1,8 @@
-//! Issue 3: robot description, leg IK/FK, tripod CPG.
+//! Robot description, leg IK/FK, tripod CPG.
 
 use proptest::prelude::*;
 use terrastride_gait::cpg::{GaitBounds, GaitParams, Section, TripodCpg, max_stride};
-use terrastride_gait::error::{IkError, RobotError};
+use terrastride_gait::error::{IkError, InvalidField, RobotError};
 use terrastride_gait::robot::{PHANTOMX_TOML, RobotDescription};
 
 fn params(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
@@ -14,7 +14,7 @@ fn params(lh_mm: f64, sl_mm: f64, f: f64) -> GaitParams {
 }
 
 #[test]
-fn issue3_phantomx_description_matches_design() {
+fn phantomx_description_geometry_mass_and_tripods() {
     let r = RobotDescription::phantomx();
     assert_eq!(r.num_legs(), 6);
     assert_eq!(r.legs[0].name, "LF");
@@ -29,26 +29,25 @@ fn issue3_phantomx_description_matches_design() {
 }
 
 #[test]
-fn issue3_robot_toml_errors_name_the_field() {
+fn robot_toml_errors_name_the_field() {
     let bad = PHANTOMX_TOML.replace("femur_length = 0.066", "femur_length = -0.066");
     match RobotDescription::from_toml_str(&bad, "x.toml") {
-        Err(RobotError::Invalid { field, origin, .. }) => {
+        Err(RobotError::Invalid(InvalidField { field, origin, .. })) => {
             assert_eq!(field, "leg_template.femur_length");
             assert_eq!(origin, "x.toml");
         }
         other => panic!("{other:?}"),
     }
     let missing = PHANTOMX_TOML.replace("femur_length = 0.066", "");
-    let e = RobotDescription::from_toml_str(&missing, "y.toml").unwrap_err();
-    assert!(
-        e.to_string().contains("y.toml") && e.to_string().contains("femur_length"),
-        "{e}"
+    let e = terrastride_gait::error::chain(
+        &RobotDescription::from_toml_str(&missing, "y.toml").unwrap_err(),
     );
+    assert!(e.contains("y.toml") && e.contains("femur_length"), "{e}");
 }
 
 proptest! {
     #[test]
-    fn issue3_fk_of_ik_is_identity(q0 in -1.4f64..1.4, q1 in -1.2f64..1.2, q2 in -1.4f64..1.4) {
+    fn fk_of_ik_is_identity(q0 in -1.4f64..1.4, q1 in -1.2f64..1.2, q2 in -1.4f64..1.4) {
         let g = RobotDescription::phantomx().leg_geometry();
         // A reachable point: the FK of random angles (knee-up branch: q2 - π/2 in (-π, 0)).
         let p = g.forward([q0, q1, q2]);
@@ -64,7 +63,7 @@ proptest! {
     }
 
     #[test]
-    fn issue3_ik_rejects_unreachable(r in 0.0f64..1.0, phi in -3.1f64..3.1, z in -0.5f64..0.5) {
+    fn ik_rejects_unreachable(r in 0.0f64..1.0, phi in -3.1f64..3.1, z in -0.5f64..0.5) {
         let g = RobotDescription::phantomx().leg_geometry();
         let p = [r * phi.cos(), r * phi.sin(), z];
         let rp = r - g.coxa_length;
@@ -83,7 +82,7 @@ proptest! {
 }
 
 #[test]
-fn issue3_ik_errors_on_far_point_and_joint_limit() {
+fn ik_errors_on_far_point_and_joint_limit() {
     let g = RobotDescription::phantomx().leg_geometry();
     assert!(matches!(
         g.inverse([0.5, 0.0, 0.0]),
@@ -101,7 +100,7 @@ fn issue3_ik_errors_on_far_point_and_joint_limit() {
 }
 
 #[test]
-fn issue3_max_stride_from_workspace() {
+fn max_stride_from_workspace() {
     let r = RobotDescription::phantomx();
     let s = max_stride(&r, 0.05);
     // The coxa excursion of ±22.5° at ~0.12 m reach bounds the half-sweep near 50 mm.
@@ -122,7 +121,7 @@ fn issue3_max_stride_from_workspace() {
 }
 
 #[test]
-fn issue3_cpg_sections_and_phase() {
+fn cpg_phase_sections_and_foot_path_follow_the_cycle() {
     let r = RobotDescription::phantomx();
     let b = GaitBounds::for_robot(&r);
     let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
@@ -175,7 +174,7 @@ fn issue3_cpg_sections_and_phase() {
 }
 
 #[test]
-fn issue3_cpg_params_change_every_cycle_without_goal_jump() {
+fn cpg_params_change_every_cycle_without_goal_jump() {
     let r = RobotDescription::phantomx();
     let b = GaitBounds::for_robot(&r);
     let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
@@ -207,9 +206,9 @@ fn issue3_cpg_params_change_every_cycle_without_goal_jump() {
 }
 
 /// L_H and S_L are latched once per leg cycle, so parameters set in the first half of
-/// reference cycle k govern every leg from cycle k + 1 (issue 4).
+/// reference cycle k govern every leg from cycle k + 1.
 #[test]
-fn issue4_params_latch_per_leg_cycle() {
+fn params_latch_per_leg_cycle() {
     let r = RobotDescription::phantomx();
     let b = GaitBounds::for_robot(&r);
     let mut cpg = TripodCpg::new(&r, params(30.0, 120.0, 1.0), b).unwrap();
@@ -234,7 +233,7 @@ fn issue4_params_latch_per_leg_cycle() {
 }
 
 #[test]
-fn issue6_phantomx_servo_ids_are_trossens_and_unique() {
+fn phantomx_servo_ids_are_trossens_and_unique() {
     let robot = RobotDescription::phantomx();
     let map = robot.servo_map();
     let mut ids: Vec<u8> = map.channels().iter().map(|c| c.id).collect();
@@ -251,7 +250,7 @@ fn issue6_phantomx_servo_ids_are_trossens_and_unique() {
 
 proptest! {
     #[test]
-    fn issue6_servo_register_round_trips_within_half_a_unit(q in -2.5f64..2.5, flip in any::<bool>()) {
+    fn servo_register_round_trips_within_half_a_unit(q in -2.5f64..2.5, flip in any::<bool>()) {
         let mut robot = RobotDescription::phantomx();
         if flip {
             robot.legs[2].servo_directions = [-1, -1, -1];
@@ -273,7 +272,7 @@ proptest! {
 }
 
 #[test]
-fn issue6_servo_ids_errors_name_the_field() {
+fn servo_ids_errors_name_the_field() {
     let dup = PHANTOMX_TOML.replacen("servo_ids = [14, 16, 18]", "servo_ids = [14, 16, 2]", 1);
     let e = RobotDescription::from_toml_str(&dup, "dup.toml").unwrap_err();
     assert!(e.to_string().contains("legs[1].servo_ids[2]"), "{e}");

@@ -1,5 +1,8 @@
 //! The `reproduce` report: our Table 2 and Table 3 beside the paper's, the gap to the
-//! optimum, the issue's bar checked, and Figures 3, 5, 6 and the adaptation trajectories.
+//! optimum, the adaptation checked against three targets, and Figures 3, 5, 6 and the
+//! adaptation trajectories. Every sentence that states a result is generated from the run's
+//! numbers; the explanations of where ours differs from the paper are given only where the
+//! run shows the difference they explain.
 //!
 //! The report is built once as a small document model ([`Block`]s) and rendered twice: to
 //! Markdown (`report.md`) and to a standalone HTML page (`report.html`, figures inlined as
@@ -10,8 +13,11 @@ use std::path::{Path, PathBuf};
 
 use terrastride_core::characteristics::Characteristic;
 
+use terrastride_sim::hexapod::SimConfig;
+use terrastride_sim::terrain::Terrain;
+
 use crate::adapt::{AdaptReport, ObjectiveKind};
-use crate::experiments::{Sweep, TerrainClass};
+use crate::experiments::{CharacteriseReport, Sweep, TerrainClass, Trend};
 use crate::figures::{Figure, Panel, Series, SeriesKind};
 use crate::reproduce::ReproduceResults;
 use crate::trial::Stage;
@@ -65,6 +71,43 @@ pub const PAPER_TABLE2: [(TerrainClass, Sweep, &str); 4] = [
         "Resistance and slip values increase linearly. Increase in slip at high stride lengths.",
     ),
 ];
+
+/// The paper's Table 2 as trends: what the paper saw of each characteristic along each sweep
+/// on each class of terrain (its sinkage is not reported). "Initial negligible difference,
+/// increasing thereafter" counts as an increase.
+pub fn paper_trend(class: TerrainClass, sweep: Sweep, c: Characteristic) -> Option<Trend> {
+    use Characteristic::{Resistance, Slippage};
+    use TerrainClass::{Even, Uneven};
+    Some(match (class, sweep, c) {
+        (Even, Sweep::LegHeight, Resistance) => Trend::DecreaseThenIncrease,
+        (Even, Sweep::LegHeight, Slippage) => Trend::Negligible,
+        (Uneven, Sweep::LegHeight, Resistance | Slippage) => Trend::Increase,
+        (_, Sweep::Stride, Resistance | Slippage) => Trend::Increase,
+        _ => return None,
+    })
+}
+
+/// Our trend of `c` along `sweep` on one terrain.
+fn trend_of(c: &CharacteriseReport, sweep: Sweep, k: Characteristic) -> Option<Trend> {
+    c.trends
+        .iter()
+        .find(|(sw, ch, _)| *sw == sweep && *ch == k)
+        .and_then(|x| x.2)
+}
+
+/// `a, b and c`.
+fn and_list(names: &[String]) -> String {
+    match names {
+        [] => String::new(),
+        [one] => one.clone(),
+        [init @ .., last] => format!("{} and {last}", init.join(", ")),
+    }
+}
+
+/// Whether the built-in terrain `name` has a loose or vegetated layer above its ground.
+fn has_layer(name: &str) -> bool {
+    Terrain::builtin(name).is_ok_and(|t| t.patches.iter().any(|(_, s)| s.layer.is_some()))
+}
 
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -189,8 +232,15 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
     let stats = adapt_stats(results);
     let s = &results.spec;
     b.push(Block::Heading(1, "terrastride reproduce: terrain characterisation and gait adaptation on the simulated PhantomX".into()));
+    let sim = SimConfig::default();
+    let tele = sim.telemetry;
     b.push(Block::Para(format!(
-        "Williamson, Kottege & Moghadam, ACRA 2016, §4–5, on the built-in simulator (rapier3d multibody, 1 ms step, AX-12A servo model, telemetry at 25 Hz with 10 % drops and a 100 ms gap every 2 s). Terrains: {}. Adaptation trials: seeds {:?}, both objectives; initial gait L_H {:.0} mm, S_L {:.0} mm at {:.1} Hz; windows of {} (initial) and {} (adapted) cycles; {}–{} adaptation cycles. Simulated {:.0} s in {:.0} s of wall-clock time.",
+        "Williamson, Kottege & Moghadam, ACRA 2016, §4–5, on the built-in simulator (rapier3d multibody, {:.1} ms step, AX-12A servo model, telemetry at {:.0} Hz per servo with {:.0} % drops and a {:.0} ms gap every {:.0} s). Terrains: {}. Adaptation trials: seeds {:?}, both objectives; initial gait L_H {:.0} mm, S_L {:.0} mm at {:.1} Hz; windows of {} (initial) and {} (adapted) cycles; {}–{} adaptation cycles. Simulated {:.0} s in {:.0} s of wall-clock time.",
+        sim.dt_s * 1e3,
+        tele.rate_hz,
+        tele.drop_probability * 100.0,
+        tele.gap_duration_s * 1e3,
+        tele.gap_period_s,
         s.terrains.join(", "),
         s.seeds,
         s.adapt.initial.leg_height_m * 1e3,
@@ -204,8 +254,11 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         results.wall_s
     )));
 
-    // The bar.
-    b.push(Block::Heading(2, "The bar (issue 4)".into()));
+    // The adaptation against its targets.
+    b.push(Block::Heading(
+        2,
+        "Adaptation against its targets: %c_T below 100 %, convergence within the paper's slowest, c_T within 10 % of the best fixed gait".into(),
+    ));
     let mut checks = Vec::new();
     for st in &stats {
         checks.push(vec![
@@ -285,7 +338,18 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         ],
         rows,
     ));
-    b.push(Block::Para("Medians over seeds. Our PhantomX legs reach S_L ≤ 195 mm where the paper's reached 500 mm, and our robot draws ~1.5 A where the paper's drew ~5.8 A (see BENCHMARKS.md, Simulator), so absolute strides and currents differ; %c_T is a ratio within a trial and comparable.".into()));
+    let currents: Vec<f64> = stats.iter().map(|st| st.initial_current_a).collect();
+    let stride_top = results
+        .optimum
+        .iter()
+        .flat_map(|o| o.points.iter().map(|p| p.stride_mm))
+        .fold(f64::NAN, f64::max);
+    b.push(Block::Para(format!(
+        "Medians over seeds. Our PhantomX legs reach S_L ≤ {} mm where the paper's reached 500 mm, and our robot drew {}–{} A in the initial windows where the paper's drew about 5.8 A, so absolute strides and currents differ; %c_T is a ratio within a trial and comparable.",
+        f1(stride_top),
+        f3(currents.iter().copied().fold(f64::INFINITY, f64::min)),
+        f3(currents.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+    )));
 
     // Optimum.
     b.push(Block::Heading(
@@ -356,13 +420,8 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         ],
         rows,
     ));
-    b.push(Block::Para(format!("A trend is a change of more than {:.0} % of the sweep's mean between its ends (or an interior extreme beyond that from both ends). Where ours differs from the paper's, the physics of our plant says why:", 100.0 * crate::experiments::TREND_THRESHOLD)));
-    b.push(Block::List(vec![
-        "Resistance falls with leg height on carpet, grass and mulch: each has a layer above its ground (carpet's 12 mm pile, grass stems, loose mulch) whose drag on the swinging leg drops as the foot clears more of it, faster than any inertial coupling of the vertical motion grows up to 50 mm. Concrete has no layer, so its resistance barely moves (less than the 10 % threshold). The paper's rise at high L_H comes from the inertia of a heavier, faster-lifting leg, which our servo model does not reproduce (kept as an ignored test in crates/sim/tests/walks.rs).".into(),
-        "Slippage rises with leg height on concrete and carpet, where the paper's change is negligible: L_H changes only the swing, so the support tripod's coxa load (whose inverse is slippage) can only change through the swinging legs, and a higher lift folds the leg (femur up, foot drawn in), shortening its reach and so the inertia the support coxas react as it swings forward. We have not isolated this mechanism in a separate test; the measured fall of the support coxa load is in the trial table below (slippage is its inverse).".into(),
-        "Slippage here is 1 / mean |coxa load| in support (paper §3.2): a longer stride loads the support coxa more, so slippage falls as S_L rises on every terrain. The paper reports slip rising with S_L at its much longer strides (300–400 mm), where its feet lost traction; our strides stop at 195 mm.".into(),
-        "On grass the support tripod reacts the stems' drag on the swinging tripod, which raises its coxa load more than slipping lowers it, so grass's slippage characteristic does not exceed concrete's although its feet slip more (ground truth, BENCHMARKS.md).".into(),
-    ]));
+    b.push(Block::Para(format!("A trend is a change of more than {:.0} % of the sweep's mean between its ends (or an interior extreme beyond that from both ends). A terrain's class follows its relief: uneven where the ground has a height field or holes.", 100.0 * crate::experiments::TREND_THRESHOLD)));
+    b.push(Block::List(table2_findings(&results.characterise)));
     let mut rows = Vec::new();
     for c in &results.characterise {
         for t in &c.trials {
@@ -452,6 +511,105 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         b.push(Block::Figure(f.name.clone(), f.caption.clone()));
     }
     (b, figs)
+}
+
+/// What the characterisation found, beside the paper's Table 2: which trends agree, which do
+/// not, and for the differences the run shows, the mechanism of our plant that explains them.
+fn table2_findings(reports: &[CharacteriseReport]) -> Vec<String> {
+    let mut out = Vec::new();
+    let (mut agree, mut total) = (0, 0);
+    let mut differ = Vec::new();
+    for c in reports {
+        for sweep in [Sweep::LegHeight, Sweep::Stride] {
+            for k in [Characteristic::Resistance, Characteristic::Slippage] {
+                let (Some(paper), Some(ours)) =
+                    (paper_trend(c.class, sweep, k), trend_of(c, sweep, k))
+                else {
+                    continue;
+                };
+                total += 1;
+                if paper == ours {
+                    agree += 1;
+                } else {
+                    differ.push(format!(
+                        "{} {} with {} on {} ({}; the paper: {})",
+                        k.name(),
+                        ours.describe(),
+                        sweep_name(sweep).trim_start_matches("increased "),
+                        c.terrain,
+                        c.class.name(),
+                        paper.describe()
+                    ));
+                }
+            }
+        }
+    }
+    out.push(format!(
+        "{agree} of {total} resistance and slippage trends agree with the paper's for the terrain's class.{}",
+        if differ.is_empty() {
+            String::new()
+        } else {
+            format!(" The others: {}.", differ.join("; "))
+        }
+    ));
+    let with = |sweep: Sweep, k: Characteristic, t: Trend| -> Vec<String> {
+        reports
+            .iter()
+            .filter(|c| trend_of(c, sweep, k) == Some(t))
+            .map(|c| c.terrain.clone())
+            .collect()
+    };
+    let falling = with(
+        Sweep::LegHeight,
+        Characteristic::Resistance,
+        Trend::Decrease,
+    );
+    if !falling.is_empty() && falling.iter().all(|t| has_layer(t)) {
+        out.push(format!(
+            "Resistance falls with leg height on {}: each has a layer above its ground (a pile, stems or loose material) whose drag on the swinging leg drops as the foot clears more of it, faster than any inertial coupling of the vertical motion grows up to 50 mm. The paper's rise at high L_H comes from the inertia of a heavier, faster-lifting leg, which our servo model does not reproduce.",
+            and_list(&falling)
+        ));
+    }
+    let even_rising: Vec<String> =
+        with(Sweep::LegHeight, Characteristic::Slippage, Trend::Increase)
+            .into_iter()
+            .filter(|t| {
+                reports
+                    .iter()
+                    .any(|c| &c.terrain == t && c.class == TerrainClass::Even)
+            })
+            .collect();
+    if !even_rising.is_empty() {
+        out.push(format!(
+            "Slippage rises with leg height on {}, where the paper's change is negligible: L_H changes only the swing, so the support tripod's coxa load (whose inverse is slippage) changes only through the swinging legs, and a higher lift folds the leg (femur up, foot drawn in), shortening its reach and so the inertia the support coxas react as it swings forward.",
+            and_list(&even_rising)
+        ));
+    }
+    let stride_falling = with(Sweep::Stride, Characteristic::Slippage, Trend::Decrease);
+    if !stride_falling.is_empty() {
+        out.push(format!(
+            "Slippage falls as S_L rises on {}: slippage is 1 / mean |coxa load| in support (paper §3.2), and a longer stride loads the support coxa more. The paper reports slip rising with S_L at its much longer strides (300–400 mm), where its feet lost traction; our strides stop at the PhantomX's reach.",
+            and_list(&stride_falling)
+        ));
+    }
+    let mean_slippage = |name: &str| {
+        reports.iter().find(|c| c.terrain == name).and_then(|c| {
+            let v: Vec<f64> = c
+                .trials
+                .iter()
+                .filter_map(|t| t.report.summary.slippage.map(|s| s.mean))
+                .collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        })
+    };
+    if let (Some(grass), Some(concrete)) = (mean_slippage("grass"), mean_slippage("concrete"))
+        && grass <= concrete
+    {
+        out.push(format!(
+            "Grass's slippage characteristic ({grass:.3} 1/(N·m) over its sweep) does not exceed concrete's ({concrete:.3}) although its feet slip more (ground truth, BENCHMARKS.md): the support tripod reacts the stems' drag on the swinging tripod, which raises its coxa load more than slipping lowers it."
+        ));
+    }
+    out
 }
 
 fn yes(ok: bool) -> String {

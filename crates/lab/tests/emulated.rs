@@ -1,4 +1,4 @@
-//! Issue 6: the simulator behind the emulated Dynamixel bus. The backend is driven directly
+//! The simulator behind the emulated Dynamixel bus. The backend is driven directly
 //! (synthetic times, no pty) except in the last test, which talks to it through a
 //! pseudo-terminal as a host would.
 #![cfg(unix)]
@@ -52,7 +52,7 @@ fn lf_coxa_goal(robot: &RobotDescription) -> (u8, u16) {
 }
 
 #[test]
-fn issue6_sim_backend_coxa_reaches_its_goal_while_standing() {
+fn sim_backend_coxa_reaches_its_goal_while_standing() {
     let robot = RobotDescription::phantomx();
     let (id, goal) = lf_coxa_goal(&robot);
     assert_eq!(id, 2, "Trossen numbering: LF coxa is ID 2");
@@ -89,7 +89,7 @@ fn issue6_sim_backend_coxa_reaches_its_goal_while_standing() {
 }
 
 #[test]
-fn issue6_sim_backend_mirrored_servo_reports_mirrored_position_and_load() {
+fn sim_backend_mirrored_servo_reports_mirrored_position_and_load() {
     let plus = RobotDescription::phantomx();
     let mut minus = plus.clone();
     for leg in &mut minus.legs {
@@ -123,7 +123,7 @@ fn issue6_sim_backend_mirrored_servo_reports_mirrored_position_and_load() {
 }
 
 #[test]
-fn issue6_sim_backend_torque_off_on_femurs_and_tibiae_drops_the_body() {
+fn sim_backend_torque_off_on_femurs_and_tibiae_drops_the_body() {
     let robot = RobotDescription::phantomx();
     let map = robot.servo_map();
     let mut backend = SimServoBackend::new(hexapod(&robot));
@@ -148,7 +148,7 @@ fn issue6_sim_backend_torque_off_on_femurs_and_tibiae_drops_the_body() {
 }
 
 #[test]
-fn issue6_sim_backend_snapshot_matches_the_hexapod() {
+fn sim_backend_snapshot_matches_the_hexapod() {
     let robot = RobotDescription::phantomx();
     let (id, goal) = lf_coxa_goal(&robot);
     let mut backend = SimServoBackend::new(hexapod(&robot));
@@ -183,7 +183,7 @@ fn issue6_sim_backend_snapshot_matches_the_hexapod() {
 }
 
 #[test]
-fn issue6_sim_backend_answers_a_bus_on_a_pty() {
+fn sim_backend_answers_a_bus_on_a_pty() {
     let robot = RobotDescription::phantomx();
     let backend = SimServoBackend::new(hexapod(&robot)).paced().unwrap();
     let handle = backend.handle();

@@ -1,4 +1,4 @@
-//! Issue 4: the closed loop, the trial, the log and its replay, the trend verdicts, the report.
+//! The closed loop, the trial, the log and its replay, the trend verdicts, the report.
 
 use proptest::prelude::*;
 use terrastride_gait::controller::CycleRecord;
@@ -53,7 +53,7 @@ fn record_trial(path: &std::path::Path, spec: &AdaptSpec) -> terrastride_lab::ad
 }
 
 #[test]
-fn issue4_replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix() {
+fn replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix() {
     let spec = short_spec(ObjectiveKind::Cot);
     let path = temp_path("adapt.mcap");
     let live = record_trial(&path, &spec);
@@ -94,7 +94,7 @@ fn issue4_replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix(
 }
 
 #[test]
-fn issue4_same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_commanded_gait() {
+fn same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_commanded_gait() {
     let spec = short_spec(ObjectiveKind::Torque);
     let run = || {
         let mut seen = Collect(Vec::new());
@@ -138,7 +138,7 @@ fn issue4_same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_command
 }
 
 #[test]
-fn issue4_trend_verdicts() {
+fn classify_trend_gives_each_shape_its_verdict() {
     assert_eq!(
         classify_trend(&[1.0, 1.2, 1.4, 1.6], 0.1),
         Some(Trend::Increase)
@@ -174,7 +174,7 @@ fn mirror(t: Trend) -> Trend {
 proptest! {
     /// Verdicts do not depend on units (a positive scale) and reverse with the sweep.
     #[test]
-    fn issue4_trend_is_scale_free_and_reverses(
+    fn trend_is_scale_free_and_reverses(
         v in proptest::collection::vec(0.01f64..10.0, 2..8),
         scale in 0.001f64..1000.0,
     ) {
@@ -187,7 +187,7 @@ proptest! {
 }
 
 #[test]
-fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
+fn reproduce_writes_a_report_with_tables_and_figures() {
     use terrastride_lab::experiments::CharacteriseSpec;
     use terrastride_lab::reproduce::{ReproduceSpec, run};
     let mut spec = ReproduceSpec {
@@ -242,6 +242,29 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
     ] {
         assert!(md.contains(needle), "report.md lacks {needle}");
     }
+    // The report's words state what this run computed: each trial group's median %c_T as
+    // Table 3 prints it, and the count of trends that agree with the paper's.
+    for st in terrastride_lab::report::adapt_stats(&results) {
+        let median = format!("{:.1} (", st.percent_cot.0);
+        assert!(
+            md.contains(&median),
+            "report.md lacks the median %c_T {median}"
+        );
+    }
+    let (mut agree, mut total) = (0, 0);
+    for c in &results.characterise {
+        for (sweep, k, ours) in &c.trends {
+            if let (Some(paper), Some(ours)) = (
+                terrastride_lab::report::paper_trend(c.class, *sweep, *k),
+                ours,
+            ) {
+                total += 1;
+                agree += usize::from(paper == *ours);
+            }
+        }
+    }
+    let sentence = format!("{agree} of {total} resistance and slippage trends agree");
+    assert!(md.contains(&sentence), "report.md lacks “{sentence}”");
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("<table>"));
     for name in [
@@ -266,16 +289,16 @@ fn issue4_reproduce_writes_a_report_with_tables_and_figures() {
 /// Beyond the paper: a terrain change is detected within a few cycles of the crossing and the
 /// gait re-adapts; no false alarm on the first patch.
 ///
-/// How soon the restarted filter *declares* re-convergence (DESIGN.md §3.4 fix 5: the nominal
-/// gait still for 3 cycles) varies widely: over seeds 1–10 of this course except 9 it came
-/// 10–59 s after the crossing (session 7; seed 9's first adaptation converged only at 82.6 s,
-/// on the mulch, so no change was detected), because on mulch's flat optimum at the L_H bound
-/// a refit moves the nominal gait by more than 0.5 % of the range now and then. So the bound
-/// on it is loose (75 s; this seed took 52 s in session 7), and what is asserted tightly is
-/// the gait: the walked leg height (mulch's optimum is at the 50 mm bound, concrete's near
-/// 25 mm) reaches 40 mm within 25 s of the detection (this seed, session 7: 10 s).
+/// How soon the restarted filter *declares* re-convergence (the Dual EKF's convergence test:
+/// the nominal gait still for 3 cycles) varies widely: over seeds 1–10 of this course except 9
+/// it came 10–59 s after the crossing (seed 9's first adaptation converged only at 82.6 s, on
+/// the mulch, so no change was detected), because on mulch's flat optimum at the L_H bound a
+/// refit moves the nominal gait by more than 0.5 % of the range now and then. So the bound on
+/// it is loose (75 s; this seed took 52 s), and what is asserted tightly is the gait: the
+/// walked leg height (mulch's optimum is at the 50 mm bound, concrete's near 25 mm) reaches
+/// 40 mm within 25 s of the detection (this seed: 10 s).
 #[test]
-fn issue4_terrain_change_is_detected_and_readapted() {
+fn terrain_change_is_detected_and_readapted() {
     let spec = terrastride_lab::course::CourseSpec {
         patches: vec!["concrete".into(), "mulch".into()],
         max_duration_s: 120.0,
@@ -309,7 +332,7 @@ fn issue4_terrain_change_is_detected_and_readapted() {
 }
 
 #[test]
-fn issue4_live_characterise_records_trials_in_order_and_replays_bit_identical() {
+fn live_characterise_records_trials_in_order_and_replays_bit_identical() {
     use terrastride_lab::experiments::{
         CharacteriseSpec, characterise_observed, characterise_on_terrain, sweep_trials,
     };

@@ -1,4 +1,4 @@
-//! Issue 6: `run_robot`'s safe start and stop on a scripted plant (no bus, no physics).
+//! `run_robot`'s safe start and stop on a scripted plant (no bus, no physics).
 
 use terrastride_core::telemetry::{JointRole, ServoSample};
 use terrastride_gait::plant::{JointGoals, Plant, Telemetry};
@@ -81,7 +81,7 @@ fn ends_at_stance(robot: &RobotDescription, sent: &[Vec<[f64; 3]>]) {
 }
 
 #[test]
-fn issue6_run_robot_stopped_during_the_start_ramp_ramps_back_without_a_jump() {
+fn run_robot_stopped_during_the_start_ramp_ramps_back_without_a_jump() {
     let robot = RobotDescription::phantomx();
     let spec = RobotRunSpec::new(false);
     let mut p = plant(None);
@@ -102,7 +102,7 @@ fn issue6_run_robot_stopped_during_the_start_ramp_ramps_back_without_a_jump() {
 }
 
 #[test]
-fn issue6_run_robot_plant_error_mid_walk_still_goes_through_the_stop_stage() {
+fn run_robot_plant_error_mid_walk_still_goes_through_the_stop_stage() {
     let robot = RobotDescription::phantomx();
     let spec = RobotRunSpec {
         walk_s: 5.0,
@@ -119,7 +119,7 @@ fn issue6_run_robot_plant_error_mid_walk_still_goes_through_the_stop_stage() {
         |_| {},
     )
     .unwrap_err();
-    let report = error_chain(&e);
+    let report = terrastride_gait::error::chain(&e);
     assert!(report.contains("scripted bus failure"), "{report}");
     let step = largest_step(&p.sent);
     assert!(step < 0.05, "largest step {step} rad");
@@ -131,7 +131,7 @@ fn issue6_run_robot_plant_error_mid_walk_still_goes_through_the_stop_stage() {
 }
 
 #[test]
-fn issue6_run_robot_stopped_while_listening_moves_nothing() {
+fn run_robot_stopped_while_listening_moves_nothing() {
     let robot = RobotDescription::phantomx();
     let mut p = plant(None);
     let mut stop = |_: f64, _: RunStage| Some("at once".to_string());
@@ -146,15 +146,4 @@ fn issue6_run_robot_stopped_while_listening_moves_nothing() {
     .unwrap();
     assert!(p.sent.is_empty());
     assert_eq!(r.ticks, 1);
-}
-
-/// An error and its sources, as the command line prints them (`a: b: c`).
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut next = e.source();
-    while let Some(c) = next {
-        s += &format!(": {c}");
-        next = c.source();
-    }
-    s
 }

@@ -1,6 +1,6 @@
 //! Walks on the simulated terrains: the physics findings the experiments rest on.
 //!
-//! Walks are as short as each assertion allows (the concrete walk is the issue's 20 s).
+//! Walks are as short as each assertion allows (the concrete walk takes 20 s).
 //! Heavier sweeps (more seeds, longer walks) are behind the `heavy-tests` feature.
 
 use terrastride_gait::cpg::GaitParams;
@@ -266,16 +266,16 @@ fn lossy_telemetry_characteristics_match_lossless() {
     );
 }
 
-/// The issue reads "grass slips more than concrete" into the slippage characteristic. In our
+/// One would expect "grass slips more than concrete" of the slippage characteristic. In our
 /// plant the ground truth shows it (grass feet slide 2.5× faster than on concrete), but the
 /// characteristic (1 / mean support coxa load) reads grass as the grippier ground (10.1
 /// against 18.5 1/(N·m)): the stems drag on the three swing feet, and the support legs must
 /// push the body against that drag, so their coxas carry more load than on concrete even while
-/// the feet slide. Session 5 measured the balance: with a lawn's stems cut to 1 N·s/m and
-/// 0.15 N (from 5 and 0.8), the characteristic does exceed concrete's (20.8 against 18.5), but
-/// then grass no longer needs the foot lifted: in `cot` adaptation trials (seeds 1–5, centred
-/// dither) the adapted L_H fell from 46–50 mm (the paper: 48 mm) to 20–33 mm; the stems were
-/// kept. The paper itself is of two minds: it defines slippage as the inverse of the support
+/// the feet slide. The balance, measured: with a lawn's stems cut to 1 N·s/m and 0.15 N (from
+/// 5 and 0.8), the characteristic does exceed concrete's (20.8 against 18.5), but then grass
+/// no longer needs the foot lifted: in `cot` adaptation trials (seeds 1–5, centred dither) the
+/// adapted L_H fell from 46–50 mm (the paper: 48 mm) to 20–33 mm; so the lawn keeps its
+/// stems. The paper itself is of two minds: it defines slippage as the inverse of the support
 /// torque, yet reports the grass slip characteristic 12.74 % *below* concrete's as "lower
 /// torques ... less traction" (§5.2) — our sign.
 #[test]

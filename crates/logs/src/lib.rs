@@ -1,6 +1,6 @@
 //! # terrastride-logs
 //!
-//! Characterise terrain from any legged robot's own logs (issue 5): CSV telemetry in a wide
+//! Characterise terrain from any legged robot's own logs: CSV telemetry in a wide
 //! or long layout, described by a robot map (TOML) that says which column is which joint of
 //! which leg, in which unit, which joints play the coxa-like (fore–aft swing) and femur-like
 //! (lift) roles, and which joint's goal or measured position is the gait-phase reference.

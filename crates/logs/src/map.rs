@@ -20,7 +20,7 @@
 //! position_kind = "position"
 //! goal_kind = "goal"
 //!
-//! [reference]                    # the gait-phase reference (DESIGN.md §3.1)
+//! [reference]                    # the gait-phase reference (paper §3.1)
 //! joint = "FL_hip"               # a joint of [[joints]]
 //! signal = "position"            # "goal" (noise-free) or "position" (measured)
 //! forward = "increasing"         # does the forward (swing) sweep increase the angle?
@@ -348,7 +348,7 @@ pub struct RobotMap {
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
     /// The file could not be read.
-    #[error("{origin}: cannot read the map: {source}")]
+    #[error("{origin}: cannot read the map")]
     Io {
         /// Path.
         origin: String,
@@ -357,12 +357,13 @@ pub enum MapError {
         source: std::io::Error,
     },
     /// Not valid TOML or not the map's schema.
-    #[error("{origin}: {message}")]
+    #[error("{origin}: not a valid robot map")]
     Parse {
         /// Path or name.
         origin: String,
-        /// The parser's message (with line and column).
-        message: String,
+        /// The parser's error (with line and column).
+        #[source]
+        source: Box<toml::de::Error>,
     },
     /// Valid TOML, inconsistent content.
     #[error("{origin}: {field}: {reason}")]
@@ -533,9 +534,9 @@ impl RobotMap {
 
     /// Parse and validate a map; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, MapError> {
-        let f: MapFile = toml::from_str(text).map_err(|e| MapError::Parse {
+        let f: MapFile = toml::from_str(text).map_err(|source| MapError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            source: Box::new(source),
         })?;
         let bad = |field: &str, reason: String| MapError::Invalid {
             origin: origin.to_string(),

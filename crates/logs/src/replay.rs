@@ -5,12 +5,12 @@
 //! [`ReplaySummary`] and the [`PhasePlotData`]. [`replay_csv`] wires it to a [`CsvLog`].
 //!
 //! * The reference joint's reference signal (goal or measured position, rad) feeds a
-//!   [`RecoveredPhase`] (DESIGN.md §3.1: cycles start at the support→lift turning point; the
-//!   period may drift; gaps restart detection).
+//!   [`RecoveredPhase`] (cycles start at the support→lift turning point, as in the paper's
+//!   §3.1; the period may drift; gaps restart detection).
 //! * Loads of joints with a role are held in the [`PhaseBinner`]'s ring until the cycle
 //!   containing their timestamp closes, then binned by leg, role and section of the leg's own
 //!   phase (reference phase + the leg's `offset_deg`) into slippage, sinkage and resistance
-//!   (DESIGN.md §3.2) with 95 % intervals and sample counts.
+//!   (paper §3.2) with 95 % intervals and sample counts.
 //! * The plotted joints' loads are phased the same way and kept for a Figure-3-style plot:
 //!   at most [`PLOT_POINTS`] points per joint by reservoir sampling, the mean load per
 //!   [`PLOT_BIN_DEG`]° of phase, and the first [`PLOT_TIME_WINDOW_S`] s as a time series.

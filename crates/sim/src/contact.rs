@@ -31,7 +31,7 @@
 //! (μ_k < μ_s gives stick–slip), plus `touchdown_catch` during `catch_time` after touchdown
 //! (a carpet's pile hooking the tip). This replaces the usual viscous regularisation
 //! F = μN·v/v_ε, whose slope μN/v_ε on a 25 g tibia is what made explicit integration step-size
-//! sensitive (DESIGN.md §6); the stick spring has a physical, moderate stiffness instead.
+//! sensitive; the stick spring has a physical, moderate stiffness instead.
 //!
 //! # Layer: vegetation or loose material
 //! A layer of thickness H above the undisturbed surface drags on a foot inside it with

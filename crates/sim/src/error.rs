@@ -3,23 +3,25 @@
 use thiserror::Error;
 
 /// A terrain that cannot be used.
-#[derive(Clone, Debug, PartialEq, Error)]
+#[derive(Debug, Error)]
 pub enum TerrainError {
     /// The file could not be read.
-    #[error("{path}: {message}")]
+    #[error("cannot read the terrain file {path}")]
     Io {
         /// Path.
         path: String,
         /// The OS error.
-        message: String,
+        #[source]
+        source: std::io::Error,
     },
     /// Not valid TOML or a field of the wrong type / unknown field.
-    #[error("{origin}: {message}")]
+    #[error("{origin}: not a valid terrain description")]
     Parse {
         /// File (or built-in name).
         origin: String,
-        /// The parser's message with line and column.
-        message: String,
+        /// The parser's error, with line and column.
+        #[source]
+        source: Box<toml::de::Error>,
     },
     /// A required table is missing.
     #[error("{origin}: missing table `{field}`")]
@@ -30,17 +32,8 @@ pub enum TerrainError {
         field: String,
     },
     /// A value is out of its physical range.
-    #[error("{origin}: field `{field}` = {value}: {reason}")]
-    Invalid {
-        /// File.
-        origin: String,
-        /// Dotted field path.
-        field: String,
-        /// Offending value.
-        value: f64,
-        /// What is required, with the unit.
-        reason: String,
-    },
+    #[error(transparent)]
+    Invalid(#[from] terrastride_gait::error::InvalidField),
     /// No built-in terrain of that name.
     #[error("unknown built-in terrain `{name}` (built in: {known})")]
     UnknownBuiltin {

@@ -118,7 +118,7 @@ pub enum JointModel {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LoadReading {
     /// The output torque `τ_stall·d − b·ω` as a fraction of the stall torque: the load the
-    /// joint actually carries, as DESIGN.md §3.2 and the paper read the register (default).
+    /// joint actually carries, as the paper reads the register (default).
     Torque,
     /// The PWM drive `d` itself, which a real AX-12A's register follows more closely (a servo
     /// moving freely reads the drive it needs against its own back-EMF).

@@ -26,7 +26,7 @@
 //! magnitude (0–1023 = 0–100 %) and bit 10 for the direction (set for clockwise, i.e.
 //! negative in our convention). [`ServoModel::present_load_register`] encodes a signed
 //! fraction that way; the simulator fills it with the output torque over the stall torque by
-//! default (what DESIGN.md §3.2 and the paper read it as), or with the PWM drive `d`, which
+//! default (what the paper reads it as), or with the PWM drive `d`, which
 //! the real register follows more closely (see `hexapod::LoadReading`).
 //!
 //! # Electrical model
@@ -36,6 +36,7 @@
 //! Each servo also draws its quiescent current (≈ 50 mA). The bus current is the sum.
 
 use terrastride_gait::robot::ServoDescription;
+use terrastride_units::ax12;
 
 /// The AX-12A model parameters, SI, derived from a [`ServoDescription`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,7 +76,7 @@ impl ServoModel {
             position_units: s.position_units,
             margin_units: f64::from(s.compliance_margin),
             slope_units: f64::from(s.compliance_slope.max(1)),
-            punch: f64::from(s.punch) / 1023.0,
+            punch: f64::from(s.punch) / f64::from(ax12::RAW_MAX),
             idle_current: s.idle_current,
             armature: s.rotor_inertia_at_output,
             gear_friction,
@@ -132,18 +133,24 @@ impl ServoModel {
     /// Present Load register value for a signed fraction of the maximum torque (or drive):
     /// 10-bit magnitude, bit 10 = clockwise.
     pub fn present_load_register(&self, fraction: f64) -> u16 {
-        let mag = (fraction.abs() * 1023.0).round().clamp(0.0, 1023.0) as u16;
+        let full = f64::from(ax12::RAW_MAX);
+        let mag = (fraction.abs() * full).round().clamp(0.0, full) as u16;
         if fraction < 0.0 && mag > 0 {
-            mag | 0x400
+            mag | ax12::DIRECTION_BIT
         } else {
             mag
         }
     }
 
-    /// Present Load register → signed load, N·m (DESIGN.md §3.2).
+    /// Present Load register → signed load, N·m (bits 0–9 the magnitude, 1023 = the stall
+    /// torque; bit 10 set for negative).
     pub fn load_register_to_nm(&self, reg: u16) -> f64 {
-        let mag = f64::from(reg & 0x3FF) / 1023.0 * self.stall_torque;
-        if reg & 0x400 != 0 { -mag } else { mag }
+        let mag = f64::from(reg & ax12::RAW_MAX) / f64::from(ax12::RAW_MAX) * self.stall_torque;
+        if reg & ax12::DIRECTION_BIT != 0 {
+            -mag
+        } else {
+            mag
+        }
     }
 }
 

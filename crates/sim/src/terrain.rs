@@ -12,6 +12,8 @@
 
 use serde::Deserialize;
 
+use terrastride_gait::error::InvalidField;
+
 use crate::error::TerrainError;
 
 /// Load-bearing ground: elastic-plastic normal response.
@@ -177,18 +179,18 @@ impl Terrain {
 
     /// Load a terrain file.
     pub fn from_file(path: &std::path::Path) -> Result<Terrain, TerrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TerrainError::Io {
+        let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
             path: path.display().to_string(),
-            message: e.to_string(),
+            source,
         })?;
         Terrain::from_toml_str(&text, &path.display().to_string())
     }
 
     /// Parse and validate terrain TOML; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Terrain, TerrainError> {
-        let raw: RawTerrain = toml::from_str(text).map_err(|e| TerrainError::Parse {
+        let raw: RawTerrain = toml::from_str(text).map_err(|source| TerrainError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            source: Box::new(source),
         })?;
         let mut patches = Vec::new();
         let uniform = RawSurface {
@@ -202,34 +204,32 @@ impl Terrain {
             patches.push((f64::NEG_INFINITY, surface(uniform, origin, "")?));
         } else {
             if has_uniform {
-                return Err(TerrainError::Invalid {
-                    origin: origin.to_string(),
-                    field: "patches".to_string(),
-                    value: f64::NAN,
-                    reason: "a course has [[patches]] only, no top-level [ground]/[friction]"
-                        .to_string(),
-                });
+                return Err(TerrainError::Invalid(InvalidField::new(
+                    origin,
+                    "patches".to_string(),
+                    f64::NAN,
+                    "a course has [[patches]] only, no top-level [ground]/[friction]",
+                )));
             }
             for (i, p) in raw.patches.into_iter().enumerate() {
                 let prefix = format!("patches[{i}].");
                 if !p.start_x.is_finite() {
-                    return Err(TerrainError::Invalid {
-                        origin: origin.to_string(),
-                        field: format!("{prefix}start_x"),
-                        value: p.start_x,
-                        reason: "must be finite (m)".to_string(),
-                    });
+                    return Err(TerrainError::Invalid(InvalidField::new(
+                        origin,
+                        format!("{prefix}start_x"),
+                        p.start_x,
+                        "must be finite (m)",
+                    )));
                 }
                 let s = match p.builtin {
                     Some(name) => {
                         if p.ground.is_some() || p.friction.is_some() || p.layer.is_some() {
-                            return Err(TerrainError::Invalid {
-                                origin: origin.to_string(),
-                                field: format!("{prefix}builtin"),
-                                value: f64::NAN,
-                                reason: "give either `builtin` or the surface tables, not both"
-                                    .to_string(),
-                            });
+                            return Err(TerrainError::Invalid(InvalidField::new(
+                                origin,
+                                format!("{prefix}builtin"),
+                                f64::NAN,
+                                "give either `builtin` or the surface tables, not both",
+                            )));
                         }
                         let t = Terrain::builtin(&name)?;
                         let mut s = t.patches[0].1;
@@ -285,12 +285,12 @@ fn surface(raw: RawSurface, origin: &str, prefix: &str) -> Result<Surface, Terra
         if v.is_finite() && ok {
             Ok(())
         } else {
-            Err(TerrainError::Invalid {
-                origin: origin.to_string(),
-                field: format!("{prefix}{field}"),
-                value: v,
-                reason: reason.to_string(),
-            })
+            Err(TerrainError::Invalid(InvalidField::new(
+                origin,
+                format!("{prefix}{field}"),
+                v,
+                reason,
+            )))
         }
     };
     let g = ground;

@@ -1,6 +1,7 @@
-//! Issue 3: terrains, the simulated plant's mechanics, telemetry and determinism.
+//! Terrains, the simulated plant's mechanics, telemetry and determinism.
 
 use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
+use terrastride_gait::error::InvalidField;
 use terrastride_gait::plant::{JointGoals, Plant, Telemetry, drive};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_sim::error::TerrainError;
@@ -16,7 +17,7 @@ fn params() -> GaitParams {
 }
 
 #[test]
-fn issue3_builtin_terrains_load() {
+fn builtin_terrains_load() {
     for name in BUILTIN_NAMES {
         let t = Terrain::builtin(name).unwrap();
         assert_eq!(t.name, name);
@@ -29,22 +30,20 @@ fn issue3_builtin_terrains_load() {
 }
 
 #[test]
-fn issue3_terrain_errors_name_file_and_field() {
+fn terrain_errors_name_file_and_field() {
     let text = include_str!("../src/terrains/mulch.toml");
     let bad = text.replace("kinetic = 0.6", "kinetic = 1.6");
     match Terrain::from_toml_str(&bad, "my.toml") {
-        Err(TerrainError::Invalid { origin, field, .. }) => {
+        Err(TerrainError::Invalid(InvalidField { origin, field, .. })) => {
             assert_eq!(origin, "my.toml");
             assert_eq!(field, "friction.kinetic");
         }
         other => panic!("{other:?}"),
     }
     let unknown = text.replace("[layer]", "[layer]\ncolour = 3");
-    let e = Terrain::from_toml_str(&unknown, "u.toml").unwrap_err();
-    assert!(
-        e.to_string().contains("u.toml") && e.to_string().contains("colour"),
-        "{e}"
-    );
+    let e =
+        terrastride_gait::error::chain(&Terrain::from_toml_str(&unknown, "u.toml").unwrap_err());
+    assert!(e.contains("u.toml") && e.contains("colour"), "{e}");
     let missing = "name = \"x\"\n[friction]\nstatic = 1\nkinetic = 1\nstiffness = 1\ndamping = 1\nslip_velocity = 1\n";
     match Terrain::from_toml_str(missing, "m.toml") {
         Err(TerrainError::Missing { field, .. }) => assert_eq!(field, "ground"),
@@ -55,7 +54,7 @@ fn issue3_terrain_errors_name_file_and_field() {
 }
 
 #[test]
-fn issue3_course_is_a_terrain() {
+fn course_is_a_terrain() {
     let course = r#"
         name = "course"
         [[patches]]
@@ -72,7 +71,7 @@ fn issue3_course_is_a_terrain() {
 }
 
 #[test]
-fn issue3_initial_stance_matches_kinematics() {
+fn initial_stance_matches_kinematics() {
     let robot = RobotDescription::phantomx();
     let sim = Hexapod::new(
         &robot,
@@ -107,7 +106,7 @@ fn issue3_initial_stance_matches_kinematics() {
 }
 
 #[test]
-fn issue3_stands_and_holds_height() {
+fn stands_and_holds_height() {
     let robot = RobotDescription::phantomx();
     let mut sim = Hexapod::new(
         &robot,
@@ -153,7 +152,7 @@ fn short_walk(seed: u64, telemetry: TelemetryConfig) -> (Telemetry, [f64; 3], Ve
 }
 
 #[test]
-fn issue3_same_seed_bit_identical_run() {
+fn same_seed_bit_identical_run() {
     let (a, pa, qa) = short_walk(7, TelemetryConfig::paper());
     let (b, pb, qb) = short_walk(7, TelemetryConfig::paper());
     assert_eq!(a, b, "telemetry must be bit-identical");
@@ -164,7 +163,7 @@ fn issue3_same_seed_bit_identical_run() {
 }
 
 #[test]
-fn issue3_telemetry_rate_drops_gaps_quantisation() {
+fn telemetry_rate_drops_gaps_quantisation() {
     let cfg = TelemetryConfig {
         rate_hz: 25.0,
         drop_probability: 0.3,
@@ -206,7 +205,7 @@ fn issue3_telemetry_rate_drops_gaps_quantisation() {
 }
 
 #[test]
-fn issue3_impulse_joint_model_agrees_with_multibody_at_small_step() {
+fn impulse_joint_model_agrees_with_multibody_at_small_step() {
     use terrastride_sim::hexapod::JointModel;
     let robot = RobotDescription::phantomx();
     let run = |joints: JointModel, dt_s: f64| {
@@ -266,9 +265,9 @@ fn per_leg_multibodies_agree_with_the_full_multibody() {
 
 /// The bus-current readings are means over their sample period (an averaging sensor), so
 /// their average equals the integrated charge; point samples of the chattering servo current
-/// aliased by up to 80 % (issue 4).
+/// would alias it by up to 80 %.
 #[test]
-fn issue4_current_readings_average_the_charge_and_the_clock_does_not_drift() {
+fn current_readings_average_the_charge_and_the_clock_does_not_drift() {
     let robot = RobotDescription::phantomx();
     let mut sim = Hexapod::new(
         &robot,

@@ -1,4 +1,4 @@
-//! What the CLI tests of issue 4 share: running the binary, temporary files, a short walk.
+//! What the CLI tests share: running the binary, temporary files, a short walk.
 #![allow(dead_code)] // each test file uses its own part
 
 use std::path::PathBuf;

@@ -5,7 +5,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{Context, FoxgloveError, WebSocketServer, WebSocketServerHandle};
 
-use super::writer::LiveOptions;
+use super::LiveOptions;
 
 /// Whether a client has subscribed to any channel.
 #[derive(Default)]

@@ -43,6 +43,8 @@
 //! | `reader` | [`read_log`]: a log file back into ticks, cycles and trials |
 //! | `replay` | [`ReplayPlant`] and [`replay`]: a log re-run through the trial code, compared bit for bit |
 
+use std::path::PathBuf;
+
 use serde::{Deserialize, Serialize};
 use terrastride_gait::controller::CycleRecord;
 use terrastride_gait::robot::RobotDescription;
@@ -61,9 +63,7 @@ pub use reader::{LoggedTrial, ReplayError, TrialLog, read_log};
 pub use replay::{
     CharacteriseReplay, ReplayPlant, ReplayPlantError, ReplayReport, Replayed, RunReplay, replay,
 };
-pub use writer::{
-    DEFAULT_LIVE_PORT, LIVE_AVAILABLE, LiveOptions, Outputs, RecordError, RecordFailure, Recorder,
-};
+pub use writer::{RecordError, RecordFailure, Recorder};
 
 /// Format version of the header.
 pub const LOG_VERSION: u32 = 1;
@@ -150,4 +150,41 @@ pub(crate) struct TrialMsg {
     pub(crate) trial: TrialStart,
     pub(crate) first_tick: u64,
     pub(crate) first_cycle: u64,
+}
+
+/// The default port of the live server (Foxglove's).
+pub const DEFAULT_LIVE_PORT: u16 = 8765;
+
+/// Whether this build can serve live (cargo feature `live` of terrastride-lab).
+pub const LIVE_AVAILABLE: bool = cfg!(feature = "live");
+
+/// How to serve a log live on Foxglove's WebSocket protocol.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveOptions {
+    /// Address to bind; `127.0.0.1` (this machine only) by default.
+    pub host: String,
+    /// TCP port; 0 picks a free one ([`Recorder::live_url`] names it).
+    pub port: u16,
+    /// Pace the streams to real time (plant time advances with the wall clock); otherwise
+    /// stream as fast as the simulation runs.
+    pub realtime: bool,
+}
+
+impl Default for LiveOptions {
+    fn default() -> Self {
+        LiveOptions {
+            host: "127.0.0.1".into(),
+            port: DEFAULT_LIVE_PORT,
+            realtime: true,
+        }
+    }
+}
+
+/// Where a [`Recorder`] sends the streams: each is a sink of the same channels.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Outputs {
+    /// Write an MCAP file here (it must not exist).
+    pub mcap: Option<PathBuf>,
+    /// Serve the streams live.
+    pub live: Option<LiveOptions>,
 }

@@ -20,7 +20,7 @@ use terrastride_gait::robot::RobotDescription;
 
 #[cfg(feature = "live")]
 use super::live;
-use super::{CycleMsg, LogHeader, PhaseMsg, TickMsg, TrialMsg};
+use super::{CycleMsg, LIVE_AVAILABLE, LogHeader, Outputs, PhaseMsg, TickMsg, TrialMsg};
 use crate::experiments::{SweepObserver, SweepTrial, TrialStart};
 use crate::trial::{CpgSnapshot, Stage, TrialObserver};
 
@@ -51,43 +51,6 @@ pub enum RecordFailure {
     /// A message did not serialise.
     #[error("a message did not serialise to JSON")]
     Json(#[from] serde_json::Error),
-}
-
-/// The default port of the live server (Foxglove's).
-pub const DEFAULT_LIVE_PORT: u16 = 8765;
-
-/// Whether this build can serve live (cargo feature `live` of terrastride-lab).
-pub const LIVE_AVAILABLE: bool = cfg!(feature = "live");
-
-/// How to serve a log live on Foxglove's WebSocket protocol.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LiveOptions {
-    /// Address to bind; `127.0.0.1` (this machine only) by default.
-    pub host: String,
-    /// TCP port; 0 picks a free one ([`Recorder::live_url`] names it).
-    pub port: u16,
-    /// Pace the streams to real time (plant time advances with the wall clock); otherwise
-    /// stream as fast as the simulation runs.
-    pub realtime: bool,
-}
-
-impl Default for LiveOptions {
-    fn default() -> Self {
-        LiveOptions {
-            host: "127.0.0.1".into(),
-            port: DEFAULT_LIVE_PORT,
-            realtime: true,
-        }
-    }
-}
-
-/// Where a [`Recorder`] sends the streams: each is a sink of the same channels.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Outputs {
-    /// Write an MCAP file here (it must not exist).
-    pub mcap: Option<PathBuf>,
-    /// Serve the streams live.
-    pub live: Option<LiveOptions>,
 }
 
 /// Sleeps until the wall clock has caught up with log time.

@@ -1,4 +1,4 @@
-//! Issue 5: CSV logs of foreign robots — synthetic quadruped logs with known truth, messy-log
+//! CSV logs of foreign robots — synthetic quadruped logs with known truth, messy-log
 //! handling and errors naming file, line and column, maps, plots.
 
 use proptest::prelude::*;
@@ -77,7 +77,7 @@ fn messy() -> SynthConfig {
 }
 
 #[test]
-fn issue5_synthetic_quadruped_messy_log_phases_90_percent_periods_within_3_percent() {
+fn synthetic_quadruped_messy_log_phases_90_percent_periods_within_3_percent() {
     let cfg = messy();
     let (s, cycles) = replay_synth(&cfg);
     let r = &s.reader;
@@ -108,7 +108,7 @@ fn issue5_synthetic_quadruped_messy_log_phases_90_percent_periods_within_3_perce
         "resistance {res}"
     );
     println!(
-        "issue5 messy: phased {:.3}, {} cycles, worst period error {:.4}, slip {slip:.4} sink {sink:.4} res {res:.4}",
+        "messy log: phased {:.3}, {} cycles, worst period error {:.4}, slip {slip:.4} sink {sink:.4} res {res:.4}",
         s.phased_share,
         s.cycles.len(),
         worst
@@ -116,7 +116,7 @@ fn issue5_synthetic_quadruped_messy_log_phases_90_percent_periods_within_3_perce
 }
 
 #[test]
-fn issue5_measured_reference_with_drifting_period_and_noise() {
+fn measured_reference_with_drifting_period_and_noise() {
     // The period drifts from 1.2 s to 0.84 s (−30 %) on a noisy measured wave at 100 Hz.
     let cfg = SynthConfig {
         duration_s: 120.0,
@@ -139,14 +139,14 @@ fn issue5_measured_reference_with_drifting_period_and_noise() {
         "periods {lo}–{hi} s must follow the drift"
     );
     println!(
-        "issue5 drift: phased {:.3}, {} cycles, worst period error {worst:.4}",
+        "drifting period: phased {:.3}, {} cycles, worst period error {worst:.4}",
         s.phased_share,
         s.cycles.len()
     );
 }
 
 #[test]
-fn issue5_decimated_to_20hz_with_15_percent_drops_still_characterises() {
+fn decimated_to_20hz_with_15_percent_drops_still_characterises() {
     let cfg = SynthConfig {
         duration_s: 120.0,
         rate_hz: 20.0,
@@ -186,7 +186,7 @@ fn issue5_decimated_to_20hz_with_15_percent_drops_still_characterises() {
         "resistance {res}"
     );
     println!(
-        "issue5 20 Hz: phased {:.3}, {} cycles, {complete} complete, worst period error {worst:.4}",
+        "20 Hz: phased {:.3}, {} cycles, {complete} complete, worst period error {worst:.4}",
         s.phased_share,
         s.cycles.len()
     );
@@ -238,7 +238,7 @@ fn err(text: &str, map: &RobotMap) -> LogError {
 }
 
 #[test]
-fn issue5_error_header_missing_a_mapped_column_names_file_line_and_column() {
+fn error_header_missing_a_mapped_column_names_file_line_and_column() {
     let map = one_leg_map("wide", "");
     let e = err("# logger v2\ntime_s,hip_load,knee_load\n0,1,2\n", &map);
     assert_eq!(e.at.file, "log.csv");
@@ -253,7 +253,7 @@ fn issue5_error_header_missing_a_mapped_column_names_file_line_and_column() {
 }
 
 #[test]
-fn issue5_error_cell_not_a_number_names_file_line_and_column() {
+fn error_cell_not_a_number_names_file_line_and_column() {
     let map = one_leg_map("wide", "");
     let text = "time_s,hip_load,hip_pos,knee_load\n0.00,10,1.5,0.2\n0.01,11,abc,0.2\n";
     let e = err(text, &map);
@@ -266,7 +266,7 @@ fn issue5_error_cell_not_a_number_names_file_line_and_column() {
 }
 
 #[test]
-fn issue5_error_row_with_wrong_field_count_names_line_and_column() {
+fn error_row_with_wrong_field_count_names_line_and_column() {
     let map = one_leg_map("wide", "");
     let e = err(
         "time_s,hip_load,hip_pos,knee_load\n0,1,2,3\n0.1,1,2\n",
@@ -284,7 +284,7 @@ fn issue5_error_row_with_wrong_field_count_names_line_and_column() {
 }
 
 #[test]
-fn issue5_error_time_jumping_back_names_line_and_time_column() {
+fn error_time_jumping_back_names_line_and_time_column() {
     let map = one_leg_map("wide", "");
     let text = "time_s,hip_load,hip_pos,knee_load\n5.0,1,2,3\n5.5,1,2,3\n5.4,1,2,3\n1.0,1,2,3\n";
     let e = err(text, &map);
@@ -297,7 +297,7 @@ fn issue5_error_time_jumping_back_names_line_and_time_column() {
 }
 
 #[test]
-fn issue5_error_ax12_register_out_of_range_names_line_and_column() {
+fn error_ax12_register_out_of_range_names_line_and_column() {
     let map = one_leg_map("wide", "");
     let e = err("time_s,hip_load,hip_pos,knee_load\n0,2048,2,3\n", &map);
     assert_eq!(
@@ -308,7 +308,7 @@ fn issue5_error_ax12_register_out_of_range_names_line_and_column() {
 }
 
 #[test]
-fn issue5_error_long_format_value_names_line_and_column() {
+fn error_long_format_value_names_line_and_column() {
     let map = one_leg_map("long", "");
     let text = "time_s,joint,kind,value\n0.0,hip,load,5\n0.0,hip,position,x1\n";
     let e = err(text, &map);
@@ -319,7 +319,7 @@ fn issue5_error_long_format_value_names_line_and_column() {
 }
 
 #[test]
-fn issue5_error_duplicate_header_column() {
+fn error_duplicate_header_column() {
     let map = one_leg_map("wide", "");
     let e = err("time_s,hip_load,hip_pos,hip_load,knee_load\n", &map);
     assert_eq!(e.at.line, 1);
@@ -328,7 +328,7 @@ fn issue5_error_duplicate_header_column() {
 }
 
 #[test]
-fn issue5_messy_rows_are_handled_and_counted() {
+fn messy_rows_are_handled_and_counted() {
     let map = one_leg_map("long", "");
     let text = "\
 time_s,joint,kind,value,comment
@@ -364,7 +364,7 @@ NaN,hip,load,1,no time
 }
 
 #[test]
-fn issue5_units_convert_to_si() {
+fn units_convert_to_si() {
     let map = one_leg_map("wide", "");
     let mut log = CsvLog::new(
         "time_s,hip_load,hip_pos,knee_load\n0.5,1123,90,0.25\n".as_bytes(),
@@ -381,7 +381,7 @@ fn issue5_units_convert_to_si() {
 }
 
 #[test]
-fn issue5_time_units_and_held_repeats() {
+fn time_units_and_held_repeats() {
     let map = one_leg_map(
         "wide",
         "[time]\ncolumn = \"t_ms\"\nunit = \"ms\"\n[cleaning]\nheld_repeats = \"drop\"\nhold_s = 0.02",
@@ -401,7 +401,7 @@ fn issue5_time_units_and_held_repeats() {
 }
 
 #[test]
-fn issue5_replay_error_is_a_log_error_with_location() {
+fn replay_error_is_a_log_error_with_location() {
     let map = RobotMap::quadruped();
     let r = replay_csv(
         "time_s,FL_hip_load\n0,1\n".as_bytes(),
@@ -424,7 +424,7 @@ fn issue5_replay_error_is_a_log_error_with_location() {
 // -- maps ----------------------------------------------------------------------------------
 
 #[test]
-fn issue5_builtin_phantomx_map_agrees_with_the_robot_description() {
+fn builtin_phantomx_map_agrees_with_the_robot_description() {
     let map = RobotMap::phantomx();
     let robot = RobotDescription::phantomx();
     assert_eq!(map.legs.len(), robot.legs.len());
@@ -440,7 +440,7 @@ fn issue5_builtin_phantomx_map_agrees_with_the_robot_description() {
 }
 
 #[test]
-fn issue5_bad_maps_name_the_field() {
+fn bad_maps_name_the_field() {
     let bad = [
         ("role = \"coxa\"", "role = \"wing\"", "unknown variant"),
         ("unit = \"ax12\"", "unit = \"furlong\"", "unknown unit"),
@@ -461,16 +461,18 @@ fn issue5_bad_maps_name_the_field() {
     for (from, to, expect) in bad {
         let text =             "name = \"x\"\n[reference]\njoint = \"hip\"\nsignal = \"position\"\nforward = \"increasing\"\n[[legs]]\nname = \"L\"\noffset_deg = 0.0\n[[joints]]\nname = \"hip\"\nleg = \"L\"\nrole = \"coxa\"\nload = { unit = \"ax12\" }\nposition = {}\n"
         .replace(from, to);
-        let e = RobotMap::from_toml_str(&text, "bad.toml").unwrap_err();
-        assert!(e.to_string().contains(expect), "{from} → {to}: {e}");
-        assert!(e.to_string().starts_with("bad.toml"), "{e}");
+        let e = terrastride_gait::error::chain(
+            &RobotMap::from_toml_str(&text, "bad.toml").unwrap_err(),
+        );
+        assert!(e.contains(expect), "{from} → {to}: {e}");
+        assert!(e.starts_with("bad.toml"), "{e}");
     }
 }
 
 // -- plots ---------------------------------------------------------------------------------
 
 #[test]
-fn issue5_phase_plots_are_written_as_svg_and_png() {
+fn phase_plots_are_written_as_svg_and_png() {
     let cfg = SynthConfig {
         duration_s: 20.0,
         load_noise_nm: 0.05,
@@ -480,7 +482,7 @@ fn issue5_phase_plots_are_written_as_svg_and_png() {
         replay_csv(SynthLog::new(cfg), "s.csv", &RobotMap::quadruped(), |_| {}).unwrap();
     assert_eq!(plot.joints.len(), 2);
     assert!(plot.joints[0].points.len() > 1000);
-    let dir = std::env::temp_dir().join(format!("issue5-plot-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("terrastride-logs-plot-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (svg, png) = (dir.join("p.svg"), dir.join("p.png"));
     terrastride_logs::plot::write_phase_plots(&plot, &svg, &png).unwrap();
@@ -500,14 +502,14 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
     #[test]
-    fn issue5_reader_never_panics_on_random_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
+    fn reader_never_panics_on_random_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
         for map in [one_leg_map("wide", ""), one_leg_map("long", ""), one_leg_map("auto", "")] {
             let _ = replay_csv(bytes.as_slice(), "r.csv", &map, |_| {});
         }
     }
 
     #[test]
-    fn issue5_reader_never_panics_on_random_csv_like_text(
+    fn reader_never_panics_on_random_csv_like_text(
         cells in proptest::collection::vec(
             prop_oneof![
                 Just("0".to_string()), Just("NaN".to_string()), Just("".to_string()),

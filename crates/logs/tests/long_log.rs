@@ -1,5 +1,5 @@
-//! Issue 5: a 1-hour log at 1 kHz replays in bounded memory (ignored by default: about a
-//! minute; run with `cargo test --release -p terrastride-logs --test issue5_long_log --
+//! A 1-hour log at 1 kHz replays in bounded memory (ignored by default: about a
+//! minute; run with `cargo test --release -p terrastride-logs --test long_log --
 //! --ignored --nocapture`). The log is generated as it is read (nothing on disk), so the
 //! figure is the parser + phase + binner throughput, and the peak resident memory (VmHWM)
 //! is compared between a 6-minute and the 1-hour log.
@@ -58,13 +58,13 @@ fn run(duration_s: f64) -> (f64, u64, f64, usize) {
 
 #[test]
 #[ignore = "about a minute: one hour of 1 kHz telemetry"]
-fn issue5_one_hour_1khz_log_replays_in_bounded_memory() {
+fn one_hour_1khz_log_replays_in_bounded_memory() {
     let (w1, rows1, _, _) = run(360.0);
     let rss_short = peak_rss_kib();
     let (w2, rows2, share, reports) = run(3600.0);
     let rss_long = peak_rss_kib();
     println!(
-        "issue5 long log: 6 min {rows1} rows in {w1:.2} s ({:.0} rows/s); 1 h {rows2} rows in {w2:.2} s ({:.0} rows/s, {:.0} signal samples/s at 16 signals per row; generation of the CSV included); phased {share:.3}, {reports} cycle reports; peak RSS after 6 min {rss_short} KiB, after 1 h {rss_long} KiB",
+        "long log: 6 min {rows1} rows in {w1:.2} s ({:.0} rows/s); 1 h {rows2} rows in {w2:.2} s ({:.0} rows/s, {:.0} signal samples/s at 16 signals per row; generation of the CSV included); phased {share:.3}, {reports} cycle reports; peak RSS after 6 min {rss_short} KiB, after 1 h {rss_long} KiB",
         rows1 as f64 / w1,
         rows2 as f64 / w2,
         rows2 as f64 * 16.0 / w2
