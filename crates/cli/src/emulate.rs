@@ -225,22 +225,16 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
     let end = args
         .duration
         .and_then(|d| started.checked_add(Duration::from_secs_f64(d)));
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    {
-        let flag = std::sync::Arc::clone(&interrupted);
-        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
-            .context("installing the Ctrl-C handler")?;
-    }
+    // Ctrl-C, SIGTERM or SIGHUP end the emulation with its summary.
+    let signals = crate::signals::StopSignals::install()?;
     let mut next = started + Duration::from_secs(1);
     loop {
-        // Wake every 100 ms to notice Ctrl-C.
+        // Wake every 100 ms to notice a stop signal.
         let until = end
             .map_or(next, |e| e.min(next))
             .min(Instant::now() + Duration::from_millis(100));
         std::thread::sleep(until.saturating_duration_since(Instant::now()));
-        if end.is_some_and(|e| Instant::now() >= e)
-            || interrupted.load(std::sync::atomic::Ordering::SeqCst)
-        {
+        if end.is_some_and(|e| Instant::now() >= e) || signals.count() > 0 {
             break;
         }
         if Instant::now() < next {

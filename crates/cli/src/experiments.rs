@@ -155,21 +155,60 @@ fn bar(len: u64, template: &str) -> indicatif::ProgressBar {
     b
 }
 
-/// `p` inside `robot`'s gait bounds, or an error that gives the bounds.
+/// `p` inside `robot`'s gait bounds, or an error that names the parameter, its value and the
+/// bounds in the command line's units (mm for L_H and S_L, Hz for the frequency).
 pub(crate) fn check_gait(robot: &RobotDescription, p: &GaitParams) -> anyhow::Result<()> {
-    let bounds = GaitBounds::for_robot(robot);
-    if let Err(e) = bounds.check(p) {
-        bail!(
-            "{e}; bounds: leg height {:.0}–{:.0} mm, stride {:.0}–{:.1} mm, frequency {}–{} Hz",
-            bounds.leg_height_m[0] * 1e3,
-            bounds.leg_height_m[1] * 1e3,
-            bounds.stride_m[0] * 1e3,
-            bounds.stride_m[1] * 1e3,
-            bounds.frequency_hz[0],
-            bounds.frequency_hz[1]
-        );
+    let b = GaitBounds::for_robot(robot);
+    let checks = [
+        (
+            "L_H",
+            "leg height",
+            p.leg_height_m * 1e3,
+            b.leg_height_m.map(|v| v * 1e3),
+            "mm",
+        ),
+        (
+            "S_L",
+            "stride",
+            p.stride_m * 1e3,
+            b.stride_m.map(|v| v * 1e3),
+            "mm",
+        ),
+        (
+            "frequency",
+            "frequency",
+            p.frequency_hz,
+            b.frequency_hz,
+            "Hz",
+        ),
+    ];
+    let all: Vec<String> = checks
+        .iter()
+        .map(|(_, name, _, [lo, hi], unit)| {
+            format!(
+                "{name} {}–{} {unit}",
+                round_for_humans(*lo),
+                round_for_humans(*hi)
+            )
+        })
+        .collect();
+    for (what, _, v, [lo, hi], unit) in checks {
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            bail!(
+                "{what} {} {unit} is out of bounds; this robot's bounds: {}",
+                round_for_humans(v),
+                all.join(", ")
+            );
+        }
     }
     Ok(())
+}
+
+/// `v` with at most a few significant decimals (195.5, 20, 0.1), for messages.
+fn round_for_humans(v: f64) -> String {
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_string()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -199,8 +238,8 @@ pub struct AdaptArgs {
     /// Longest adaptation, s (the trial walks the filter's gait then, converged or not).
     #[arg(long, value_name = "S", default_value_t = 45.0)]
     duration: f64,
-    /// Cycles in the initial and the adapted window.
-    #[arg(long, value_name = "N", default_value_t = 10)]
+    /// Cycles in the initial and the adapted window (2–100).
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(2..=100))]
     window_cycles: u32,
     /// Seed of every random element.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -346,7 +385,14 @@ fn print_adapt(
 // characterise
 // ---------------------------------------------------------------------------------------------
 
+/// The most values a sweep list takes (each is a trial of its own).
+const MAX_SWEEP_VALUES: usize = 20;
+
 fn parse_list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
+    let n = s.split(',').count();
+    if n > MAX_SWEEP_VALUES {
+        bail!("{what}: {n} values; a sweep takes at most {MAX_SWEEP_VALUES} (each is a trial)");
+    }
     s.split(',')
         .map(|x| {
             x.trim()

@@ -18,6 +18,7 @@
 //! Other fields (SciPy's answers, the true θ, …) are ignored. The gait bounds default to the
 //! paper's robot's ([`GaitBounds::PAPER`]).
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -25,10 +26,10 @@ use clap::Args;
 use indexmap::IndexMap;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use terrastride_core::fit::{FitData, fit_multistart, fit_trf};
+use terrastride_core::fit::{FitData, MAX_GAIT_PARAMS, fit_multistart, fit_trf};
 use terrastride_core::gait_opt::{GaitSolveOptions, ObjectiveTerm, solve_gait, solve_gait_local};
 use terrastride_core::model::{ModelForm, PowerLawModel};
-use terrastride_core::trf::{TrfOptions, TrfResult};
+use terrastride_core::trf::{TrfOptions, TrfResult, TrfStatus};
 use terrastride_gait::cpg::GaitBounds;
 
 /// The input file (see the module docs).
@@ -74,6 +75,24 @@ struct CanonicalInput {
     lb: Option<Vec<f64>>,
     /// Upper gait bounds, mm.
     ub: Option<Vec<f64>>,
+}
+
+/// The most exponent combinations the variable-projection start tries, whatever the number of
+/// gait parameters: 25 × 25, the two-parameter grid. With more parameters the points per
+/// exponent shrink to keep the search bounded (a full 25ⁿ grid would take hours at n = 5).
+const MAX_EXPONENT_STARTS: usize = 625;
+
+/// Points per exponent for `n` gait parameters: the asked `grid`, reduced until `grid^n`
+/// is at most [`MAX_EXPONENT_STARTS`] (at least 2).
+fn exponent_grid_for(grid: usize, n: usize) -> usize {
+    let mut g = grid.max(2);
+    while g > 2
+        && g.checked_pow(n as u32)
+            .is_none_or(|t| t > MAX_EXPONENT_STARTS)
+    {
+        g -= 1;
+    }
+    g
 }
 
 /// The paper's gait bounds in mm, `(lower, upper)`, for L_H and S_L.
@@ -188,6 +207,19 @@ pub fn run(args: &FitArgs) -> Result<()> {
     if n_gait == 0 {
         bail!("{path}: gait_parameters: at least one gait parameter is needed");
     }
+    if n_gait > MAX_GAIT_PARAMS {
+        bail!(
+            "{path}: gait_parameters: {n_gait} given; the models fit at most {MAX_GAIT_PARAMS} \
+             gait parameters"
+        );
+    }
+    if let Some((i, name)) = gait_names
+        .iter()
+        .enumerate()
+        .find(|(i, n)| gait_names[..*i].contains(n))
+    {
+        bail!("{path}: gait_parameters[{i}]: {name:?} is named twice");
+    }
     let chars = required(&input.characteristics, "characteristics", &path)?;
     if chars.is_empty() {
         bail!("{path}: characteristics: no characteristic to fit");
@@ -212,6 +244,24 @@ pub fn run(args: &FitArgs) -> Result<()> {
     if lb != model_probe.bounds().0 || ub != model_probe.bounds().1 {
         bail!(
             "{path}: lb/ub: only the models' own bounds are supported (a_i1 in [0, 100], a_i2 in [-3, 3], a_0 in [-10, 10])"
+        );
+    }
+    if let Some(i) =
+        (0..x0.len()).find(|&i| !(x0[i].is_finite() && lb[i] <= x0[i] && x0[i] <= ub[i]))
+    {
+        bail!(
+            "{path}: x0[{i}] = {} is outside its bounds [{}, {}]",
+            x0[i],
+            lb[i],
+            ub[i]
+        );
+    }
+    let exponent_grid = exponent_grid_for(args.exponent_grid as usize, n_gait);
+    if exponent_grid < args.exponent_grid as usize && !args.single_start {
+        eprintln!(
+            "note: {n_gait} gait parameters: the variable-projection start uses {exponent_grid} \
+             points per exponent ({} starts; at most {MAX_EXPONENT_STARTS})",
+            exponent_grid.pow(n_gait as u32)
         );
     }
 
@@ -250,6 +300,23 @@ pub fn run(args: &FitArgs) -> Result<()> {
         if y.len() < 2 {
             bail!("{cpath}: at least 2 rows are needed, found {}", y.len());
         }
+        let n_params = 2 * n_gait + 1;
+        if y.len() < n_params {
+            eprintln!(
+                "warning: {cpath}: {} rows for {n_params} model parameters: the fit is \
+                 underdetermined, its θ one of many that fit as well",
+                y.len()
+            );
+        }
+        for (g, c) in gait_names.iter().zip(&cols) {
+            if c.iter().all(|v| *v == c[0]) {
+                eprintln!(
+                    "warning: {cpath}.{g}: the same value ({} mm) in every row, so its \
+                     exponent cannot be told from the data",
+                    c[0]
+                );
+            }
+        }
         let mut p_mm = Vec::with_capacity(y.len() * n_gait);
         for j in 0..y.len() {
             p_mm.extend(cols.iter().map(|c| c[j]));
@@ -285,11 +352,21 @@ pub fn run(args: &FitArgs) -> Result<()> {
                 &data,
                 None,
                 &x0,
-                args.exponent_grid as usize,
+                exponent_grid,
                 &TrfOptions::default(),
             )
         }
         .with_context(|| format!("{path}: characteristics.{}: fit failed", d.name))?;
+        // A fit that failed numerically or has no finite cost is not a result.
+        if result.status == TrfStatus::NumericalFailure || !result.cost.is_finite() {
+            bail!(
+                "{path}: characteristics.{}: the fit failed ({:?}, cost {}): the data cannot \
+                 be fitted (values too large or not of the model's form?)",
+                d.name,
+                result.status,
+                result.cost
+            );
+        }
         fits.push((d, result));
     }
 
@@ -318,12 +395,14 @@ pub fn run(args: &FitArgs) -> Result<()> {
         characteristics,
         gait_canonical: gait,
     };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+    let mut out = std::io::stdout().lock();
+    crate::experiments::print_or_pipe(if args.json {
+        serde_json::to_string_pretty(&report)
+            .map_err(std::io::Error::other)
+            .and_then(|text| writeln!(out, "{text}"))
     } else {
-        print_table(&report, &gait_names);
-    }
-    Ok(())
+        print_table(&mut out, &report, &gait_names)
+    })
 }
 
 fn solve_canonical(
@@ -372,6 +451,16 @@ fn solve_canonical(
     if x0.len() != n_gait {
         bail!("{gpath}.x0: expected {n_gait} entries, found {}", x0.len());
     }
+    if let Some(i) =
+        (0..n_gait).find(|&i| !(x0[i].is_finite() && lower[i] <= x0[i] && x0[i] <= upper[i]))
+    {
+        bail!(
+            "{gpath}.x0[{i}] = {} mm is outside the gait bounds [{}, {}] mm",
+            x0[i],
+            lower[i],
+            upper[i]
+        );
+    }
     let terms: Vec<ObjectiveTerm<'_>> = fits
         .iter()
         .zip(&weights)
@@ -381,10 +470,27 @@ fn solve_canonical(
             weight: w,
         })
         .collect();
-    let global = solve_gait(&terms, &lower, &upper, &GaitSolveOptions::default())
-        .with_context(|| format!("{gpath}: gait problem could not be solved"))?;
+    let global = solve_gait(
+        &terms,
+        &lower,
+        &upper,
+        &GaitSolveOptions::for_params(n_gait),
+    )
+    .with_context(|| format!("{gpath}: gait problem could not be solved"))?;
     let local = solve_gait_local(&terms, &x0, &lower, &upper, &TrfOptions::default())
         .with_context(|| format!("{gpath}: local gait solve failed"))?;
+    for (what, j) in [
+        ("grid + refinement", global.objective),
+        ("local", local.objective),
+    ] {
+        if !j.is_finite() {
+            bail!(
+                "{gpath}: the {what} solution's objective is not finite (J = {j}): the fitted \
+                 models do not predict the characteristics there (a gait column with one value \
+                 in every row leaves its exponent undetermined)"
+            );
+        }
+    }
     Ok(GaitSolution {
         weights,
         lower_mm: lower,
@@ -398,22 +504,39 @@ fn solve_canonical(
     })
 }
 
-fn print_table(report: &FitReport, gait_names: &[String]) {
-    println!("terrain model fits ({}), cost = ½Σr²:", report.input);
-    println!(
-        "{:<12} {:>5} {:>14} {:>5}  θ = [a_11, a_12, …, a_0]",
-        "characteristic", "rows", "cost", "nfev"
-    );
+/// `x` with 6 decimals where that is readable, in scientific notation where it is not
+/// (very large or very small magnitudes).
+fn number(x: f64) -> String {
+    if x == 0.0 || (1e-3..1e9).contains(&x.abs()) {
+        format!("{x:.6}")
+    } else {
+        format!("{x:.6e}")
+    }
+}
+
+fn print_table(
+    w: &mut impl Write,
+    report: &FitReport,
+    gait_names: &[String],
+) -> std::io::Result<()> {
+    writeln!(w, "terrain model fits ({}), cost = ½Σr²:", report.input)?;
+    writeln!(
+        w,
+        "{:<12} {:>5} {:>14} {:>5} {:<9} θ = [a_11, a_12, …, a_0]",
+        "characteristic", "rows", "cost", "nfev", "status"
+    )?;
     for (name, v) in &report.characteristics {
-        let x: Vec<String> = v.x.iter().map(|x| format!("{x:.6}")).collect();
-        println!(
-            "{:<14} {:>5} {:>14.9e} {:>5}  [{}]",
+        let x: Vec<String> = v.x.iter().map(|&x| number(x)).collect();
+        writeln!(
+            w,
+            "{:<14} {:>5} {:>14.9e} {:>5} {:<9} [{}]",
             name,
             v.rows,
             v.cost,
             v.nfev,
+            v.status,
             x.join(", ")
-        );
+        )?;
     }
     if let Some(g) = &report.gait_canonical {
         let fmt = |p: &[f64]| {
@@ -424,21 +547,25 @@ fn print_table(report: &FitReport, gait_names: &[String]) {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        println!(
+        writeln!(
+            w,
             "gait problem, weights {:?}, bounds {:?}..{:?} mm:",
             g.weights, g.lower_mm, g.upper_mm
-        );
-        println!(
+        )?;
+        writeln!(
+            w,
             "  grid + refinement: {}  J = {:.9}  ({} evaluations)",
             fmt(&g.x),
             g.j,
             g.nfev
-        );
-        println!(
+        )?;
+        writeln!(
+            w,
             "  local from x0:     {}  J = {:.9}  ({} evaluations)",
             fmt(&g.x_local),
             g.j_local,
             g.nfev_local
-        );
+        )?;
     }
+    Ok(())
 }

@@ -10,6 +10,7 @@ mod fit;
 mod replay;
 mod run;
 mod scan;
+mod signals;
 mod walk;
 
 /// Feel the terrain through the servos, adapt the gait to it.
@@ -42,6 +43,12 @@ enum Command {
     Scan(scan::ScanArgs),
     /// Walk a real PhantomX over its Dynamixel bus (safe start and stop), characterise the
     /// ground each cycle and, with --adapt, adapt the gait; the same loop as in simulation.
+    ///
+    /// Ctrl-C, SIGTERM and SIGHUP (a `kill`, `systemctl stop`, a closed terminal) all stop
+    /// safely: ramp to the neutral stance, hold it, switch the torque off and read it back; a
+    /// second signal during that stop switches the torque off at once. Exit status: 0 when the
+    /// walk ran its full --duration, 3 when it stopped safely before (a signal or a servo
+    /// fault; the report says which), 1 on an error, 2 on a usage error.
     Run(run::RunArgs),
     /// Emulate the robot's servo bus: 18 AX-12A servos answering Dynamixel Protocol 1.0 on a
     /// pseudo-terminal, backed by the simulated PhantomX, to try the bus tools without a robot.
@@ -49,7 +56,7 @@ enum Command {
     /// It prints the pseudo-terminal's path alone on the first line of stdout, then serves
     /// the bus until --duration is up or Ctrl-C. Open that path as the serial port:
     /// `terrastride scan --port <path>` lists the 18 servos (IDs in Trossen's PhantomX
-    /// numbering, LF coxa/femur/tibia = 2/4/6), and later `terrastride run --port <path>`
+    /// numbering, LF coxa/femur/tibia = 1/3/5, RF = 2/4/6), and later `terrastride run --port <path>`
     /// drives the robot through it. Any Dynamixel tool that opens a serial port works too.
     ///
     /// Behind the bus the robot stands on the chosen terrain in real time: the physics runs
@@ -95,6 +102,11 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // A safe stop before the planned end: its report is out; say why, in the status too.
+        Err(e) if e.is::<signals::StoppedEarly>() => {
+            eprintln!("{e:#}");
+            std::process::ExitCode::from(signals::STOPPED_EARLY_EXIT_CODE)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

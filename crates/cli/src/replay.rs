@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use terrastride_logs::map::RobotMap;
-use terrastride_logs::replay::replay_csv;
+use terrastride_logs::replay::{ReplaySummary, replay_csv};
 use terrastride_logs::report;
 
 /// Replay a recorded log.
@@ -94,7 +94,7 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     };
     let mut text_header = !args.json;
     let mut io_err: Option<std::io::Error> = None;
-    let (summary, plot) = replay_csv(input, &file_name, &map, |c| {
+    let replayed = replay_csv(input, &file_name, &map, |c| {
         let mut step = || -> std::io::Result<()> {
             if let Some((csv, json)) = &mut files {
                 report::write_csv_rows(csv, &map, &c)?;
@@ -116,7 +116,22 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
         if io_err.is_none() {
             io_err = step().err();
         }
-    })?;
+    });
+    // A replay that failed, or found nothing to characterise, is an error: with --json the
+    // document on stdout is closed with an error object, never left cut off or passed off as
+    // a result.
+    let checked = replayed
+        .map_err(anyhow::Error::from)
+        .and_then(|(summary, plot)| nothing_usable(&file_name, &summary).map(|()| (summary, plot)));
+    let (summary, plot) = match checked {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(j) = json_out {
+                let _ = j.fail(&format!("{e:#}"));
+            }
+            return Err(e);
+        }
+    };
     if let Some(e) = io_err {
         if e.kind() == std::io::ErrorKind::BrokenPipe {
             return Ok(());
@@ -150,6 +165,27 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
                 dir.display()
             );
         }
+    }
+    Ok(())
+}
+
+/// An error when the replay found no load sample to use or no gait cycle, naming the likely
+/// cause, rather than a report of zero cycles.
+fn nothing_usable(file: &str, s: &ReplaySummary) -> anyhow::Result<()> {
+    if s.valid_load_samples == 0 {
+        bail!(
+            "{file}: no usable load sample in {} rows (every load cell empty or not a number, \
+             unknown joint names, or only a header): nothing to characterise",
+            s.reader.rows
+        );
+    }
+    if s.cycles.is_empty() {
+        bail!(
+            "{file}: {} load samples but no gait cycle: the reference signal never completed a \
+             cycle within the map's period bounds (check the time column's unit, the reference \
+             joint and signal, its forward direction, and [phase] period bounds)",
+            s.valid_load_samples
+        );
     }
     Ok(())
 }

@@ -7,10 +7,12 @@
 //! at the end, on Ctrl-C or on a servo fault (an overload, overheating or voltage flag, or a
 //! servo silent for `--max-silence`), ramp to the neutral stance, hold it for `--hold`, and
 //! switch every servo's torque off. Every sample that arrives is recorded with `--record`.
+//! SIGTERM and SIGHUP (a `kill`, a closed terminal) stop the same way as Ctrl-C. The exit
+//! status is 0 only when the walk ran its full `--duration`; a safe stop before it (a
+//! signal, a servo fault) prints the report and exits with 3; an error exits with 1.
 
+use std::io::Write;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -22,6 +24,8 @@ use terrastride_gait::cpg::GaitParams;
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::record::{LogHeader, Recorder};
 use terrastride_lab::robot::{RobotRunReport, RobotRunSpec, RunStage, StopCause, run_robot};
+
+use crate::signals::{StopSignals, StoppedEarly};
 use terrastride_lab::trial::{NoObserver, TrialObserver};
 
 /// Scans of one ID (each a PING and one retry) before a servo counts as missing.
@@ -68,6 +72,11 @@ pub struct RunArgs {
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Print, per servo, the goal registers of the neutral stance and of the gait's start pose
+    /// (where the first ramp goes), with each servo's direction and offset, and exit: the bus
+    /// is not opened and nothing moves. Compare them with your robot before the first run.
+    #[arg(long)]
+    pub dry_run: bool,
 }
 
 /// One servo in the report.
@@ -166,6 +175,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let spec = validate(args, &robot)?;
     let map = robot.servo_map();
+    if args.dry_run {
+        return crate::experiments::print_or_pipe(print_dry_run(
+            &mut std::io::stdout().lock(),
+            &robot,
+            &spec,
+        ));
+    }
     let mut bus = args.bus.open()?;
 
     // Every servo must answer before anything moves. A noisy bus gets a few tries per servo
@@ -234,16 +250,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     bus.reset_stats();
 
-    // Ctrl-C once: the safe stop (ramp to the stance, hold, torque off). Again during the
-    // stop: torque off at once.
-    let interrupts = Arc::new(AtomicUsize::new(0));
-    {
-        let count = Arc::clone(&interrupts);
-        ctrlc::set_handler(move || {
-            count.fetch_add(1, Ordering::SeqCst);
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
+    // A stop signal once (Ctrl-C, SIGTERM, SIGHUP): the safe stop (ramp to the stance, hold,
+    // torque off). Another during the stop: torque off at once.
+    let signals = StopSignals::install()?;
 
     let mut recorder = match &args.record {
         Some(path) => {
@@ -290,13 +299,18 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let mut interrupts_at_stop: Option<usize> = None;
     let mut should_stop = |_now_s: f64, stage: RunStage| -> Option<String> {
-        let pressed = interrupts.load(Ordering::SeqCst);
+        let pressed = signals.count();
         if stage == RunStage::Stopping {
             let before = *interrupts_at_stop.get_or_insert(pressed);
-            return (pressed > before).then(|| "Ctrl-C during the stop".into());
+            return (pressed > before).then(|| {
+                format!(
+                    "{} during the stop",
+                    signals.reason().unwrap_or("a stop signal")
+                )
+            });
         }
         if pressed > 0 {
-            return Some("interrupted (Ctrl-C)".into());
+            return Some(signals.reason().unwrap_or("stopped by a signal").into());
         }
         let h = health.lock().unwrap_or_else(|e| e.into_inner());
         h.stop_reason.as_ref().map(|(_, why)| why.clone())
@@ -371,26 +385,86 @@ pub fn run(args: &RunArgs) -> Result<()> {
         torque_off: true,
         record: args.record.as_ref(),
     };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+    // The report goes out whatever the stop; a closed stdout (the terminal hung up) is no
+    // reason to lose the exit status.
+    let printed = if args.json {
+        serde_json::to_string_pretty(&out)
+            .map_err(std::io::Error::other)
+            .and_then(|text| writeln!(std::io::stdout().lock(), "{text}"))
     } else {
-        print_text(&out);
+        print_text(&mut std::io::stdout().lock(), &out)
+    };
+    crate::experiments::print_or_pipe(printed)?;
+    match &report.stopped {
+        StopCause::Duration => Ok(()),
+        StopCause::Requested { reason, .. } => Err(StoppedEarly {
+            reason: reason.clone(),
+        }
+        .into()),
     }
-    Ok(())
 }
 
-fn print_text(out: &RunOutput<'_>) {
+/// The registers `run` would write first, per servo, without touching the bus.
+fn print_dry_run(
+    w: &mut impl Write,
+    robot: &RobotDescription,
+    spec: &RobotRunSpec,
+) -> std::io::Result<()> {
+    let map = robot.servo_map();
+    let stance = terrastride_lab::robot::neutral_stance(robot).map_err(std::io::Error::other)?;
+    let cpg = terrastride_gait::cpg::TripodCpg::new(
+        robot,
+        spec.gait,
+        terrastride_gait::cpg::GaitBounds::for_robot(robot),
+    )
+    .map_err(std::io::Error::other)?;
+    let start = cpg.joint_goals().map_err(std::io::Error::other)?;
+    writeln!(
+        w,
+        "{}: the registers of the first goals (nothing is sent; torque stays off)",
+        robot.name
+    )?;
+    writeln!(
+        w,
+        "{:>4} {:>3} {:>6} {:>4} {:>9}  {:>20}  {:>20}",
+        "ID", "leg", "joint", "dir", "offset °", "neutral stance ° reg", "gait start ° reg"
+    )?;
+    for c in map.channels() {
+        let (q_n, q_s) = (stance[c.leg][c.joint], start[c.leg][c.joint]);
+        writeln!(
+            w,
+            "{:>4} {:>3} {:>6} {:>+4} {:>9.1}  {:>13.1} {:>6}  {:>13.1} {:>6}",
+            c.id,
+            robot.legs[c.leg].name,
+            JointRole::ALL[c.joint].name(),
+            c.direction,
+            c.offset_rad.to_degrees(),
+            q_n.to_degrees(),
+            map.angle_to_units(c, q_n),
+            q_s.to_degrees(),
+            map.angle_to_units(c, q_s)
+        )?;
+    }
+    writeln!(
+        w,
+        "`run` reads each servo's position first, ramps from there to the gait start at \
+         {:.2} rad/s, walks, and ends at the neutral stance.",
+        spec.ramp_speed_rad_s
+    )
+}
+
+fn print_text(w: &mut impl Write, out: &RunOutput<'_>) -> std::io::Result<()> {
     let r = out.run;
     match &r.stopped {
-        StopCause::Duration => println!("walked {:.1} s (the full --duration)", r.walked_s),
-        StopCause::Requested { at_s, reason } => {
-            println!(
-                "stopped at {at_s:.1} s: {reason}; walked {:.1} s",
-                r.walked_s
-            )
-        }
+        StopCause::Duration => writeln!(w, "walked {:.1} s (the full --duration)", r.walked_s)?,
+        StopCause::Requested { at_s, reason } => writeln!(
+            w,
+            "stopped at {at_s:.1} s: {reason}; walked {:.1} s",
+            r.walked_s
+        )?,
     }
-    println!(
+    writeln!(
+        w,
         "{} gait cycles; {} filter updates{}; last gait L_H {:.1} mm, S_L {:.1} mm",
         r.cycles.len(),
         r.adapt_cycles,
@@ -398,17 +472,21 @@ fn print_text(out: &RunOutput<'_>) {
             .map_or(String::new(), |t| format!(" (converged after {t:.1} s)")),
         r.last_gait.leg_height_m * 1e3,
         r.last_gait.stride_m * 1e3
-    );
+    )?;
     if let Some([lh, sl]) = r.nominal_mm {
-        println!("filter's nominal gait: L_H {lh:.1} mm, S_L {sl:.1} mm");
+        writeln!(w, "filter's nominal gait: L_H {lh:.1} mm, S_L {sl:.1} mm")?;
     }
     for (name, k) in &r.filter_events {
-        println!("filter event {name}: {k}");
+        writeln!(w, "filter event {name}: {k}")?;
     }
     if let Some(why) = &r.stop_abandoned {
-        println!("stop stage abandoned ({why}): torque switched off at once");
+        writeln!(
+            w,
+            "stop stage abandoned ({why}): torque switched off at once"
+        )?;
     }
-    println!(
+    writeln!(
+        w,
         "{} servo samples received ({} delivered by the bus plant, {} valid READs, {} timeouts, \
          {} bad checksums, {} stray replies)",
         out.samples_received,
@@ -417,20 +495,23 @@ fn print_text(out: &RunOutput<'_>) {
         out.bus_timeouts,
         out.bus_checksum_failures,
         out.bus_stray_frames
-    );
+    )?;
     if out.late_ticks > 0 {
-        println!(
+        writeln!(
+            w,
             "{} control ticks overran by more than 2 ms (worst {:.1} ms)",
             out.late_ticks,
             out.worst_overrun_s * 1e3
-        );
+        )?;
     }
-    println!(
+    writeln!(
+        w,
         "{:>4} {:>3} {:>6} {:>8} {:>8} {:>8} {:>9} {:>10}  flags",
         "ID", "leg", "joint", "samples", "rate Hz", "timeouts", "corrupted", "silence s"
-    );
+    )?;
     for s in &out.servos {
-        println!(
+        writeln!(
+            w,
             "{:>4} {:>3} {:>6} {:>8} {:>8} {:>8} {:>9} {:>10.2}  {}",
             s.id,
             s.leg,
@@ -441,10 +522,11 @@ fn print_text(out: &RunOutput<'_>) {
             s.corrupted,
             s.longest_silence_s,
             if s.flags.is_empty() { "-" } else { &s.flags }
-        );
+        )?;
     }
-    println!("torque off");
+    writeln!(w, "torque off")?;
     if let Some(p) = out.record {
-        println!("recorded {}", p.display());
+        writeln!(w, "recorded {}", p.display())?;
     }
+    Ok(())
 }

@@ -35,14 +35,14 @@ pub struct WalkArgs {
     /// Seed of every random element.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
-    /// Servo polling rate, Hz per servo.
+    /// Servo polling rate, Hz per servo (1–1000).
     #[arg(long, value_name = "HZ", default_value_t = 25.0)]
     pub telemetry_rate: f64,
-    /// Fraction of status packets dropped at random.
+    /// Fraction of status packets dropped at random, in [0, 1).
     #[arg(long, value_name = "P", default_value_t = 0.10)]
     pub drop: f64,
-    /// Physics step, ms (1 is the fastest step that passes the accuracy test against a
-    /// converged reference; see BENCHMARKS.md).
+    /// Physics step, ms, in [0.05, 2] (1 is the longest step within 5 % of a converged
+    /// reference; see BENCHMARKS.md).
     #[arg(long, value_name = "MS", default_value_t = 1.0)]
     pub dt_ms: f64,
     /// Print the report as JSON.
@@ -70,6 +70,22 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     crate::experiments::check_gait(&robot, &params)?;
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
         bail!("--duration must be in (0, 3600] s, got {}", args.duration);
+    }
+    if !(args.dt_ms.is_finite() && (0.05..=2.0).contains(&args.dt_ms)) {
+        bail!(
+            "--dt-ms must be in [0.05, 2] ms (shorter steps take hours of wall time, longer ones \
+             are not stable), got {}",
+            args.dt_ms
+        );
+    }
+    if !(args.telemetry_rate.is_finite() && (1.0..=1000.0).contains(&args.telemetry_rate)) {
+        bail!(
+            "--telemetry-rate must be in [1, 1000] Hz per servo, got {}",
+            args.telemetry_rate
+        );
+    }
+    if !(args.drop.is_finite() && (0.0..1.0).contains(&args.drop)) {
+        bail!("--drop must be in [0, 1), got {}", args.drop);
     }
     let mut spec = WalkSpec::new(terrain, params, args.duration, args.seed);
     spec.sim.dt_s = args.dt_ms * 1e-3;

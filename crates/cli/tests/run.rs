@@ -9,9 +9,16 @@ use terrastride_dxl::ax12;
 use terrastride_dxl::emulator::{Emulator, EmulatorConfig, KinematicBackend, ServoFaults};
 
 fn json(o: &std::process::Output) -> serde_json::Value {
-    assert!(
-        o.status.success(),
-        "terrastride failed:\n{}",
+    json_with_status(o, 0)
+}
+
+/// The report of a run that exited with `code` (0: the full duration; 3: a safe stop before it).
+fn json_with_status(o: &std::process::Output, code: i32) -> serde_json::Value {
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "terrastride exited with {:?}:\n{}",
+        o.status,
         String::from_utf8_lossy(&o.stderr)
     );
     serde_json::from_slice(&o.stdout).expect("--json prints JSON")
@@ -59,7 +66,7 @@ fn run_refuses_to_move_when_a_servo_is_missing() {
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("18 (LM tibia)") && e.contains("nothing was moved"),
+        e.contains("18 (RM tibia)") && e.contains("nothing was moved"),
         "{e}"
     );
     assert!((1..=17).all(|id| !torque_enabled(&em, id)));
@@ -75,15 +82,17 @@ fn run_stops_safely_on_an_overloaded_servo() {
     let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let port = em.port_path().unwrap().to_string();
     let child = spawn_run(&port, "--duration 30 --hold 0.5", None);
-    // Walking by then (0.5 s listening, ≥ 1 s ramp, 1 s standing).
-    std::thread::sleep(Duration::from_secs(4));
+    // Walking by then: 0.5 s listening, the ramp from the emulator's factory centre
+    // positions (about 1 rad on the tibiae at 0.5 rad/s: 2 s), 1 s standing.
+    std::thread::sleep(Duration::from_secs(6));
     assert!(
         (1..=18).all(|id| torque_enabled(&em, id)),
         "torque on while walking"
     );
     em.set_faults(9, ServoFaults::overload());
     let o = child.wait_with_output().unwrap();
-    let v = json(&o);
+    // A stop before the planned end is not a success, though the robot stopped safely.
+    let v = json_with_status(&o, 3);
     let stopped = &v["run"]["stopped"]["requested"];
     let reason = stopped["reason"].as_str().unwrap();
     assert!(
@@ -104,7 +113,7 @@ fn run_stops_safely_on_an_overloaded_servo() {
     let goal = u16::from_le_bytes([goals[30], goals[31]]);
     assert!(
         (i32::from(goal) - 512).abs() < 5,
-        "LF coxa at its neutral angle: {goal}"
+        "RF coxa (ID 2) at its neutral angle: {goal}"
     );
 }
 
@@ -131,7 +140,7 @@ fn run_walks_adapts_and_logs_through_corrupted_and_silent_servos() {
     let log = temp_file("run.mcap");
     let args = "--duration 16 --adapt --initial-cycles 3 --hold 0.5";
     let child = spawn_run(&port, args, Some(&log));
-    // Mid-walk, the RF tibia (ID 5) goes silent for 2 s (and stays 10 % corrupt after).
+    // Mid-walk, the LF tibia (ID 5) goes silent for 2 s (and stays 10 % corrupt after).
     std::thread::sleep(Duration::from_secs(8));
     let x_before = robot.snapshot().distance_x_m;
     em.set_faults(
@@ -185,9 +194,22 @@ fn run_walks_adapts_and_logs_through_corrupted_and_silent_servos() {
         assert!(s["samples"].as_f64().unwrap() > 0.8 * median, "{s}");
     }
 
-    // Adapted: the filter updated every cycle after the initial ones, inside the bounds.
+    // Adapted: the filter updated every cycle after the initial ones, and the gait it
+    // commanded reached the robot (the walked stride left the initial 80 mm: the dither alone
+    // moves it by at least 3 % of the range, 5 mm), inside the bounds.
     let updates = run["adapt_cycles"].as_u64().unwrap();
     assert!(updates >= 8, "{updates} filter updates");
+    let strides: Vec<f64> = run["cycles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["stage"] == "adapt")
+        .map(|c| c["stride_mm"].as_f64().unwrap())
+        .collect();
+    assert!(
+        strides.iter().any(|s| (s - 80.0).abs() > 4.0),
+        "the walked stride never left the initial gait: {strides:?}"
+    );
     let [lh, sl] = [0, 1].map(|i| run["nominal_mm"][i].as_f64().unwrap());
     assert!(
         (20.0..=50.0).contains(&lh) && (20.0..=240.0).contains(&sl),
@@ -217,7 +239,7 @@ fn run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
     let log = temp_file("interrupted.mcap");
     let args = "--duration 60 --adapt --initial-cycles 2 --hold 0.3";
     let child = spawn_run(&port, args, Some(&log));
-    std::thread::sleep(Duration::from_secs(7));
+    std::thread::sleep(Duration::from_secs(9));
     let pid = child.id().to_string();
     let kill = std::process::Command::new("kill")
         .args(["-INT", &pid])
@@ -225,7 +247,7 @@ fn run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
         .unwrap();
     assert!(kill.success());
     let o = child.wait_with_output().unwrap();
-    let v = json(&o);
+    let v = json_with_status(&o, 3);
     let stopped = &v["run"]["stopped"]["requested"];
     assert_eq!(stopped["reason"], "interrupted (Ctrl-C)", "{stopped}");
     assert!(v["run"]["walked_s"].as_f64().unwrap() < 10.0);
@@ -237,4 +259,47 @@ fn run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
         cycles >= 3 && out.contains(&format!("{cycles} of {cycles}")),
         "{out}"
     );
+}
+
+/// What a `kill`, `systemctl stop`, `timeout` or a closed terminal sends: each stops the walk
+/// through the same safe stop as Ctrl-C, every servo's torque ends off, and the exit status
+/// says the run did not reach its planned end.
+#[test]
+fn run_stops_safely_on_sigterm_and_sighup() {
+    let _one_at_a_time = common::realtime_lock();
+    for (signal, named) in [("-TERM", "SIGTERM"), ("-HUP", "SIGHUP")] {
+        let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
+        let port = em.port_path().unwrap().to_string();
+        let child = spawn_run(&port, "--duration 60 --hold 0.3", None);
+        // Walking by then: 0.5 s listening, about 2 s of ramp, 1 s standing.
+        std::thread::sleep(Duration::from_secs(6));
+        assert!(
+            (1..=18).all(|id| torque_enabled(&em, id)),
+            "{named}: torque on while walking"
+        );
+        let kill = std::process::Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let o = child.wait_with_output().unwrap();
+        let v = json_with_status(&o, 3);
+        let reason = v["run"]["stopped"]["requested"]["reason"].as_str().unwrap();
+        assert!(reason.contains(named), "{named}: {reason}");
+        assert!(v["run"]["walked_s"].as_f64().unwrap() < 10.0, "{named}");
+        assert!(
+            v["run"]["stop_abandoned"].is_null(),
+            "{named}: the stop ran to its end"
+        );
+        assert!(
+            (1..=18).all(|id| !torque_enabled(&em, id)),
+            "{named}: torque off on every servo"
+        );
+        let goals = em.table(2).unwrap();
+        let goal = u16::from_le_bytes([goals[30], goals[31]]);
+        assert!(
+            (i32::from(goal) - 512).abs() < 5,
+            "{named}: RF coxa (ID 2) at its neutral angle: {goal}"
+        );
+    }
 }

@@ -69,6 +69,24 @@ impl Default for GaitSolveOptions {
     }
 }
 
+/// The most grid points [`solve_gait`] evaluates; a larger grid is refused
+/// ([`GaitSolveError::GridTooLarge`]) rather than run for hours.
+pub const MAX_GAIT_GRID_POINTS: usize = 100_000;
+
+impl GaitSolveOptions {
+    /// The default grid (16 × 23) for one or two gait parameters; for more, the same number
+    /// of points per parameter, `⌊368^(1/n)⌋` but at least 3, so the grid stays near the
+    /// two-parameter one's 368 points instead of growing as 23ⁿ.
+    pub fn for_params(n: usize) -> Self {
+        let mut o = Self::default();
+        if n > 2 {
+            let per = (368f64.powf(1.0 / n as f64).floor() as usize).max(3);
+            o.grid = vec![per; n];
+        }
+        o
+    }
+}
+
 /// A solution of the gait problem.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GaitOptimum {
@@ -92,6 +110,17 @@ pub enum GaitSolveError {
     /// No grid point gave a finite, positive prediction for every term.
     #[error("no gait in the bounds has a valid model prediction")]
     NoValidPoint,
+    /// The grid asked for has more points than [`MAX_GAIT_GRID_POINTS`].
+    #[error(
+        "a grid of {sizes:?} points per gait parameter has more than the {limit} points the \
+         search evaluates; use fewer points or fewer gait parameters"
+    )]
+    GridTooLarge {
+        /// Points per parameter.
+        sizes: Vec<usize>,
+        /// The most points evaluated.
+        limit: usize,
+    },
     /// The refinement rejected the problem.
     #[error(transparent)]
     Trf(#[from] TrfError),
@@ -163,7 +192,14 @@ pub fn solve_gait(
                 .max(2)
         })
         .collect();
-    let total: usize = sizes.iter().product();
+    let total = sizes
+        .iter()
+        .try_fold(1usize, |t, &k| t.checked_mul(k))
+        .filter(|&t| t <= MAX_GAIT_GRID_POINTS)
+        .ok_or(GaitSolveError::GridTooLarge {
+            sizes: sizes.clone(),
+            limit: MAX_GAIT_GRID_POINTS,
+        })?;
     let mut index = vec![0usize; n];
     let mut p = vec![0.0; n];
     let mut best: Option<(f64, Vec<f64>)> = None;

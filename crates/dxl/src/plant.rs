@@ -161,8 +161,20 @@ pub struct DxlPlant<T: Transport> {
     torque_on: bool,
     /// Plant time from which each channel's current silence is counted.
     silent_since: Vec<f64>,
+    /// Per channel: after a timeout, not polled again before this host time, s, and the
+    /// pause that set it (doubling while the servo stays silent).
+    backoff: Vec<(f64, f64)>,
+    /// The time a successful READ takes on this transport, s: a running mean of the measured
+    /// round trips, at least the wire's.
+    read_s: f64,
     health: Arc<Mutex<PlantHealth>>,
 }
+
+/// The first pause before a silent servo is polled again, s (two control ticks).
+const FIRST_BACKOFF_S: f64 = 0.02;
+/// The longest pause, s: a silent servo is still asked four times a second, so its silence
+/// is measured to a quarter second against `max_silence`.
+const MAX_BACKOFF_S: f64 = 0.25;
 
 impl<T: Transport> DxlPlant<T> {
     /// A plant on `bus` for the servos of `map`; its clock starts now. Nothing is sent.
@@ -186,6 +198,8 @@ impl<T: Transport> DxlPlant<T> {
             start: Instant::now(),
             clock_s: 0.0,
             next: 0,
+            backoff: vec![(0.0, 0.0); n],
+            read_s: 0.0,
             torque_on: false,
             silent_since: vec![0.0; n],
             health: Arc::new(Mutex::new(PlantHealth {
@@ -271,10 +285,24 @@ impl<T: Transport> DxlPlant<T> {
 
     fn poll_one(&mut self, k: usize, telemetry: &mut Telemetry) -> Result<(), DxlPlantError> {
         let channel = self.map.channels()[k];
+        let asked = self.host_s();
         let result = self.bus.read_telemetry(channel.id);
         let now = self.host_s();
+        if matches!(result, Err(BusError::Timeout { .. })) {
+            let pause = (2.0 * self.backoff[k].1).clamp(FIRST_BACKOFF_S, MAX_BACKOFF_S);
+            self.backoff[k] = (now + pause, pause);
+        } else {
+            self.backoff[k] = (0.0, 0.0);
+        }
         match result {
             Ok(r) => {
+                // A running mean over about 16 reads of what one takes here.
+                let took = now - asked;
+                self.read_s = if self.read_s == 0.0 {
+                    took
+                } else {
+                    self.read_s + (took - self.read_s) / 16.0
+                };
                 let t = r
                     .received_at
                     .saturating_duration_since(self.start)
@@ -379,15 +407,21 @@ impl<T: Transport> Plant for DxlPlant<T> {
         Ok(())
     }
 
+    /// Poll the servos round robin until plant time `until_s`: a READ is started only when the
+    /// measured time of one ([`DxlPlant`]'s running mean) still fits before `until_s`, and a
+    /// servo that just timed out is left out for a pause that doubles while it stays silent
+    /// (20 ms to 250 ms): each timeout costs the tick a full reply window, so polling a silent
+    /// servo every round would overrun tick after tick.
     fn receive(&mut self, until_s: f64, telemetry: &mut Telemetry) -> Result<(), DxlPlantError> {
         let n = self.map.channels().len();
-        let read_s = self.read_time().as_secs_f64();
+        let wire_s = self.read_time().as_secs_f64();
         if !until_s.is_finite() {
             return Ok(());
         }
         self.clock_s = self.clock_s.max(until_s);
         loop {
-            let remaining = until_s - self.host_s();
+            let now = self.host_s();
+            let remaining = until_s - now;
             if remaining <= 0.0 {
                 if remaining < -0.002 {
                     let mut h = self.lock();
@@ -396,11 +430,13 @@ impl<T: Transport> Plant for DxlPlant<T> {
                 }
                 return Ok(());
             }
-            if remaining < read_s || n == 0 {
-                std::thread::sleep(Duration::from_secs_f64(remaining.min(1.0)));
+            let due = (0..n)
+                .map(|i| (self.next + i) % n)
+                .find(|&k| self.backoff[k].0 <= now);
+            let Some(k) = due.filter(|_| remaining >= self.read_s.max(wire_s)) else {
+                std::thread::sleep(Duration::from_secs_f64(remaining.min(0.005)));
                 continue;
-            }
-            let k = self.next % n;
+            };
             self.next = (k + 1) % n;
             self.poll_one(k, telemetry)?;
         }

@@ -15,8 +15,16 @@ fn goal_register(em: &Emulator, id: u8) -> u16 {
 #[test]
 fn plant_writes_goals_in_each_servos_sense_and_stamps_samples_on_arrival() {
     let mut robot = RobotDescription::phantomx();
-    robot.legs[3].servo_directions = [-1, -1, -1]; // RF mounted the other way round
+    // LF counts with our joint angles, RF against them, neither with an offset.
+    robot.legs[0].servo_directions = [1, 1, 1];
+    robot.legs[3].servo_directions = [-1, -1, -1];
+    robot.legs[0].servo_offsets_deg = [0.0; 3];
+    robot.legs[3].servo_offsets_deg = [0.0; 3];
     let map = robot.servo_map();
+    let (lf_femur, rf_femur) = (
+        map.of_joint(0, 1).unwrap().id,
+        map.of_joint(3, 1).unwrap().id,
+    );
     let (host, servos) = memory_pair();
     let em = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new()).unwrap();
     let mut plant = DxlPlant::new(
@@ -53,8 +61,8 @@ fn plant_writes_goals_in_each_servos_sense_and_stamps_samples_on_arrival() {
             "torque on after the first goals"
         );
     }
-    // RF femur (ID 3) at +0.3 rad counts down from the centre; LF femur (ID 4) counts up.
-    assert!(goal_register(&em, 3) < 512 && goal_register(&em, 4) > 512);
+    // RF femur at +0.3 rad counts down from the centre; LF femur counts up.
+    assert!(goal_register(&em, rf_femur) < 512 && goal_register(&em, lf_femur) > 512);
     // Every sample is stamped inside the tick, in arrival order, and after half a second
     // reports the joint at its goal in the joint's own sense.
     assert!(t.servo.windows(2).all(|w| w[0].time_s <= w[1].time_s));
@@ -111,4 +119,40 @@ fn plant_asks_for_a_stop_on_a_long_silence_but_not_on_a_short_one() {
         .as_ref()
         .expect("a stop after 0.4 s of silence");
     assert!(why.contains("servo 7") && why.contains("silent"), "{why}");
+}
+
+/// A silent servo is asked less and less often (a pause that doubles to 250 ms), because every
+/// READ of it waits out a whole reply window, longer than the rest of a 10 ms tick: asked every
+/// round it would cost the loop a late tick each time. The others keep their share of READs.
+#[test]
+fn plant_backs_off_a_silent_servo_and_keeps_reading_the_others() {
+    let map = RobotDescription::phantomx().servo_map();
+    let (host, servos) = memory_pair();
+    let em = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new()).unwrap();
+    let config = DxlPlantConfig {
+        max_silence: std::time::Duration::from_secs(60),
+        ..DxlPlantConfig::default()
+    };
+    let mut plant = DxlPlant::new(Bus::new(host, BusConfig::default()), map, config);
+    let health = plant.health();
+    let mut t = Telemetry::default();
+    plant.receive(0.2, &mut t).unwrap();
+    em.set_faults(9, ServoFaults::silent());
+    // Two seconds of 10 ms ticks.
+    for k in 1..=200 {
+        t.clear();
+        plant.receive(0.2 + 0.01 * f64::from(k), &mut t).unwrap();
+    }
+    let h = health.lock().unwrap();
+    let silent = h.channels.iter().find(|c| c.id == 9).unwrap();
+    // Asked at 0, 20, 60, 140, 300 ms and then every 250 ms: about a dozen times in 2 s; every
+    // round (well over a hundred times) without the pause.
+    assert!(
+        (1..=20).contains(&silent.timeouts),
+        "{} timeouts in 2 s",
+        silent.timeouts
+    );
+    for c in h.channels.iter().filter(|c| c.id != 9) {
+        assert!(c.samples >= 20, "servo {} read {} times", c.id, c.samples);
+    }
 }

@@ -118,9 +118,13 @@ pub struct LegMount {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub servo_ids: Option<[u8; 3]>,
     /// Per joint, +1 if the servo's position register grows with our joint angle (the sign
-    /// conventions at the top of the description), −1 if it is mounted the other way round.
+    /// conventions of [`crate::kinematics`]), −1 if it is mounted the other way round.
     #[serde(default = "same_directions")]
     pub servo_directions: [i8; 3],
+    /// Per joint, the joint angle at the servo's register centre, degrees, in the conventions
+    /// of [`crate::kinematics`] (the horn's mounting offset; default 0).
+    #[serde(default)]
+    pub servo_offsets_deg: [f64; 3],
 }
 
 fn same_directions() -> [i8; 3] {
@@ -128,7 +132,7 @@ fn same_directions() -> [i8; 3] {
 }
 
 /// One servo on the bus: which joint it drives and how its register maps to the joint angle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ServoChannel {
     /// Dynamixel ID.
     pub id: u8,
@@ -138,14 +142,16 @@ pub struct ServoChannel {
     pub joint: usize,
     /// +1 or −1, see [`LegMount::servo_directions`].
     pub direction: i8,
+    /// The joint angle at the register centre, rad ([`LegMount::servo_offsets_deg`]).
+    pub offset_rad: f64,
 }
 
 /// Every joint's servo, in joint order (`3 · leg + joint`), with the register ↔ angle
 /// conversion of the robot's servo type.
 ///
 /// A position register value `u` (0 … `position_units` − 1, centre `position_units / 2`)
-/// means the joint angle `q = direction · (u − centre) · rad_per_unit`; a goal angle is
-/// rounded to the nearest register value and clamped to the range.
+/// means the joint angle `q = offset + direction · (u − centre) · rad_per_unit`; a goal angle
+/// is rounded to the nearest register value and clamped to the range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ServoMap {
     channels: Vec<ServoChannel>,
@@ -181,8 +187,7 @@ impl ServoMap {
     /// Joint angle (rad) → position register value, rounded and clamped to the range
     /// (the centre for a NaN).
     pub fn angle_to_units(&self, channel: &ServoChannel, angle_rad: f64) -> u16 {
-        let u =
-            (f64::from(channel.direction) * angle_rad / self.rad_per_unit + self.centre()).round();
+        let u = self.angle_to_fractional_units(channel, angle_rad).round();
         let max = f64::from(self.position_units.saturating_sub(1));
         if u.is_nan() {
             self.centre() as u16
@@ -193,12 +198,14 @@ impl ServoMap {
 
     /// Position register value → joint angle, rad.
     pub fn units_to_angle(&self, channel: &ServoChannel, units: f64) -> f64 {
-        f64::from(channel.direction) * (units - self.centre()) * self.rad_per_unit
+        channel.offset_rad
+            + f64::from(channel.direction) * (units - self.centre()) * self.rad_per_unit
     }
 
     /// Joint angle → register units, unrounded (a simulator reporting a true angle).
     pub fn angle_to_fractional_units(&self, channel: &ServoChannel, angle_rad: f64) -> f64 {
-        f64::from(channel.direction) * angle_rad / self.rad_per_unit + self.centre()
+        f64::from(channel.direction) * (angle_rad - channel.offset_rad) / self.rad_per_unit
+            + self.centre()
     }
 
     /// A load (or speed) the servo reports in its own rotation sense → the joint's sense.
@@ -349,6 +356,15 @@ impl RobotDescription {
                     ));
                 }
             }
+            for (k, o) in leg.servo_offsets_deg.iter().enumerate() {
+                if !(o.is_finite() && o.abs() <= 150.0) {
+                    return Err(bad(
+                        &format!("legs[{i}].servo_offsets_deg[{k}]"),
+                        *o,
+                        "must be within ±150° (half the register's range)",
+                    ));
+                }
+            }
             if leg.tripod_group > 1 {
                 return Err(bad(
                     &format!("legs[{i}].tripod_group"),
@@ -416,6 +432,7 @@ impl RobotDescription {
                     leg,
                     joint,
                     direction: m.servo_directions[joint],
+                    offset_rad: m.servo_offsets_deg[joint].to_radians(),
                 })
             })
             .collect();

@@ -103,8 +103,16 @@ fn ik_errors_on_far_point_and_joint_limit() {
 fn max_stride_from_workspace() {
     let r = RobotDescription::phantomx();
     let s = max_stride(&r, 0.05);
-    // The coxa excursion of ±22.5° at ~0.12 m reach bounds the half-sweep near 50 mm.
-    assert!(s > 0.12 && s < 0.30, "max stride {s}");
+    // The coxa excursion bounds the half-sweep a: a foot at reach R swept along body x turns
+    // its coxa by atan(a / R) on a middle leg, and a front or rear leg at 45° reaches the
+    // same limit at the same a (its sweep runs at 45° to the leg: tan e = a·sin45° /
+    // (R − a·cos45°) gives a = R·tan e / (sin45° + cos45°·tan e) = R·tan e for e = 22.5°, as
+    // sin45° + cos45°·tan 22.5° = 1). So S_L = 4·R·tan e.
+    let oracle = 4.0 * r.stance.foot_reach * r.stance.max_coxa_excursion.tan();
+    assert!(
+        (s - oracle).abs() < 2e-4,
+        "max stride {s}, 4·R·tan e = {oracle}"
+    );
     let b = GaitBounds::for_robot(&r);
     assert_eq!(b.leg_height_m, [0.020, 0.050]);
     assert_eq!(b.stride_m[0], 0.020);
@@ -237,13 +245,13 @@ fn phantomx_servo_ids_are_trossens_and_unique() {
     let robot = RobotDescription::phantomx();
     let map = robot.servo_map();
     let mut ids: Vec<u8> = map.channels().iter().map(|c| c.id).collect();
-    // Leg 0 (LF) is 2/4/6, leg 3 (RF) is 1/3/5 on the Trossen robot.
-    assert_eq!(&ids[..3], &[2, 4, 6]);
-    assert_eq!(&ids[9..12], &[1, 3, 5]);
+    // Leg 0 (LF) is 1/3/5, leg 3 (RF) is 2/4/6 on the Trossen robot: odd IDs on the left.
+    assert_eq!(&ids[..3], &[1, 3, 5]);
+    assert_eq!(&ids[9..12], &[2, 4, 6]);
     ids.sort_unstable();
     assert_eq!(ids, (1..=18).collect::<Vec<u8>>());
-    let c = map.by_id(14).expect("ID 14");
-    assert_eq!((c.leg, c.joint), (1, 0));
+    let c = map.by_id(13).expect("ID 13");
+    assert_eq!((c.leg, c.joint), (1, 0), "LM coxa");
     assert_eq!(map.of_joint(1, 0), Some(c));
     assert!(map.of_joint(0, 3).is_none());
 }
@@ -252,9 +260,8 @@ proptest! {
     #[test]
     fn servo_register_round_trips_within_half_a_unit(q in -2.5f64..2.5, flip in any::<bool>()) {
         let mut robot = RobotDescription::phantomx();
-        if flip {
-            robot.legs[2].servo_directions = [-1, -1, -1];
-        }
+        robot.legs[2].servo_directions = if flip { [-1, -1, -1] } else { [1, 1, 1] };
+        robot.legs[2].servo_offsets_deg = [0.0; 3];
         let map = robot.servo_map();
         let c = *map.of_joint(2, 1).unwrap();
         let u = map.angle_to_units(&c, q);
@@ -273,18 +280,74 @@ proptest! {
 
 #[test]
 fn servo_ids_errors_name_the_field() {
-    let dup = PHANTOMX_TOML.replacen("servo_ids = [14, 16, 18]", "servo_ids = [14, 16, 2]", 1);
+    let dup = PHANTOMX_TOML.replacen("servo_ids = [13, 15, 17]", "servo_ids = [13, 15, 1]", 1);
     let e = RobotDescription::from_toml_str(&dup, "dup.toml").unwrap_err();
     assert!(e.to_string().contains("legs[1].servo_ids[2]"), "{e}");
     assert!(e.to_string().contains("another joint"), "{e}");
-    let partial = PHANTOMX_TOML.replacen("servo_ids = [8, 10, 12]\n", "", 1);
+    let partial = PHANTOMX_TOML.replacen("servo_ids = [7, 9, 11]\n", "", 1);
     let e = RobotDescription::from_toml_str(&partial, "partial.toml").unwrap_err();
     assert!(e.to_string().contains("legs[2].servo_ids"), "{e}");
     let dir = PHANTOMX_TOML.replacen(
-        "servo_ids = [8, 10, 12]\n",
-        "servo_ids = [8, 10, 12]\nservo_directions = [1, 0, 1]\n",
+        "servo_ids = [7, 9, 11]\nservo_directions = [-1, -1, -1]\n",
+        "servo_ids = [7, 9, 11]\nservo_directions = [1, 0, 1]\n",
         1,
     );
     let e = RobotDescription::from_toml_str(&dir, "dir.toml").unwrap_err();
     assert!(e.to_string().contains("legs[2].servo_directions[1]"), "{e}");
+}
+
+/// The built-in PhantomX's servo directions and horn offsets against the public hexapod_ros
+/// configuration of the same robot: there every register is `512 + sign · (θ − offset) ·
+/// 1024/300°`, sign −1 on the right side and +1 on the left, offset 0° (coxa), +14° (femur),
+/// −48° (tibia), with its own joint conventions (femur θ = 90° minus the femur's angle from
+/// the downward vertical, so positive is down; tibia θ = 90° minus the knee's interior angle;
+/// both from the law of cosines in the leg plane). The neutral
+/// stance must come out as the same registers through our description and through that one.
+#[test]
+fn phantomx_neutral_stance_registers_match_the_public_configuration() {
+    let robot = RobotDescription::phantomx();
+    let map = robot.servo_map();
+    let g = robot.leg_geometry();
+    let (reach, depth) = (robot.stance.foot_reach, robot.stance.foot_depth);
+    let q = g.inverse([reach, 0.0, -depth]).unwrap();
+    // Their IK in the leg plane (coxa axis → foot: `reach` out, `depth` down).
+    let (a, b) = (g.femur_length, g.tibia_length);
+    let along = reach - g.coxa_length;
+    let c = along.hypot(depth);
+    let angle_b = ((a * a - b * b + c * c) / (2.0 * a * c)).acos();
+    let angle_c = ((a * a + b * b - c * c) / (2.0 * a * b)).acos();
+    let theta = along.atan2(depth);
+    let theirs = [
+        0.0,
+        std::f64::consts::FRAC_PI_2 - (theta + angle_b),
+        std::f64::consts::FRAC_PI_2 - angle_c,
+    ];
+    let offsets = [0.0f64, 14.0, -48.0].map(f64::to_radians);
+    let per_unit = 300f64.to_radians() / 1024.0;
+    for ch in map.channels() {
+        let leg = &robot.legs[ch.leg];
+        let sign = if leg.name.starts_with('R') { -1.0 } else { 1.0 };
+        let j = ch.joint;
+        let want = 512.0 + sign * (theirs[j] - offsets[j]) / per_unit;
+        let ours = map.angle_to_units(ch, q[j]);
+        assert!(
+            (f64::from(ours) - want).abs() <= 1.0,
+            "{} {}: ours {ours}, the public configuration's {want:.1}",
+            leg.name,
+            ["coxa", "femur", "tibia"][j]
+        );
+    }
+    // A femur raised in our convention (up positive) is raised in theirs (down positive),
+    // on both sides.
+    for leg in [0, 3] {
+        let ch = map.of_joint(leg, 1).unwrap();
+        let up = f64::from(map.angle_to_units(ch, q[1] + 0.1));
+        let sign = if robot.legs[leg].name.starts_with('R') {
+            -1.0
+        } else {
+            1.0
+        };
+        let want = 512.0 + sign * (theirs[1] - 0.1 - offsets[1]) / per_unit;
+        assert!((up - want).abs() <= 1.0, "leg {leg}: {up} vs {want:.1}");
+    }
 }

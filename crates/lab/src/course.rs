@@ -26,7 +26,9 @@ use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
 use crate::adapt::ekf_config;
-use crate::trial::{DEFAULT_CONTROL_PERIOD_S, GaitControl, NoObserver, Stage, Stages, Tick, Trial};
+use crate::trial::{
+    DEFAULT_CONTROL_PERIOD_S, GaitControl, NoObserver, Stage, Stages, Tick, Trial, TrialObserver,
+};
 
 /// A course walk with adaptation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -304,6 +306,17 @@ pub fn run_course<P: Plant>(
     spec: &CourseSpec,
     seed: u64,
 ) -> Result<CourseReport, LabError> {
+    run_course_observed(plant, robot, spec, seed, &mut NoObserver)
+}
+
+/// [`run_course`], every tick and cycle shown to `observer` (a recorder, say).
+pub fn run_course_observed<P: Plant>(
+    plant: &mut P,
+    robot: &RobotDescription,
+    spec: &CourseSpec,
+    seed: u64,
+    observer: &mut dyn TrialObserver,
+) -> Result<CourseReport, LabError> {
     if spec.patches.is_empty() || !(spec.patch_m.is_finite() && spec.patch_m > 0.5) {
         return Err(LabError::Spec {
             field: "course",
@@ -312,14 +325,7 @@ pub fn run_course<P: Plant>(
     }
     let bounds = GaitBounds::for_robot(robot);
     let ekf = ekf_config(&bounds, Objective::Cot)?;
-    let mut observer = NoObserver;
-    let mut trial = Trial::new(
-        plant,
-        robot,
-        spec.initial,
-        spec.control_period_s,
-        &mut observer,
-    )?;
+    let mut trial = Trial::new(plant, robot, spec.initial, spec.control_period_s, observer)?;
     trial.settle(spec.settle_s)?;
     trial.start_adapting(ekf.clone())?;
     let mut stages = CourseStages {

@@ -18,10 +18,10 @@
 //!
 //! # The servos
 //! The robot description's [`ServoMap`] names each joint's servo (the Trossen PhantomX
-//! numbering: LF coxa, femur, tibia are IDs 2, 4, 6) and its mounting direction. A Goal
-//! Position register value `u` sets the joint's goal to the angle `direction · (u − 512) ·
-//! rad_per_unit` with the robot's own `rad_per_unit` (the simulator's), so bus and simulator
-//! agree to the unit. A servo reports, in its own sense of rotation:
+//! numbering: LF coxa, femur, tibia are IDs 1, 3, 5) and its mounting direction. A Goal
+//! Position register value `u` sets the joint's goal to the angle `offset + direction · (u −
+//! 512) · rad_per_unit` with the robot's own `rad_per_unit` (the simulator's), so bus and
+//! simulator agree to the unit. A servo reports, in its own sense of rotation:
 //!
 //! * Present Position: the true joint angle in register units (unrounded; the emulator
 //!   rounds), as radians from the clockwise end of the range in the `terrastride-dxl`

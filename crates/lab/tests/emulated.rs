@@ -55,7 +55,7 @@ fn lf_coxa_goal(robot: &RobotDescription) -> (u8, u16) {
 fn sim_backend_coxa_reaches_its_goal_while_standing() {
     let robot = RobotDescription::phantomx();
     let (id, goal) = lf_coxa_goal(&robot);
-    assert_eq!(id, 2, "Trossen numbering: LF coxa is ID 2");
+    assert_eq!(id, 1, "Trossen numbering: LF coxa is ID 1");
     let mut backend = SimServoBackend::new(hexapod(&robot));
     // Before any command the joint holds the neutral stance (coxa at the centre).
     let s0 = backend.state(id, 0.2);
@@ -75,13 +75,19 @@ fn sim_backend_coxa_reaches_its_goal_while_standing() {
     let needed = f64::from(servo.compliance_margin)
         + f64::from(servo.compliance_slope) * (s.load_nm.abs() / servo.stall_torque - punch)
             / (1.0 - punch);
-    let short = f64::from(goal) - got;
+    // Short of the goal, in the servo's own sense of rotation (its register may count
+    // against the joint angle).
+    let sense = f64::from(robot.servo_map().of_joint(0, 0).unwrap().direction);
+    let short = sense * (f64::from(goal) - got);
     assert!(
         (0.0..=6.0).contains(&short) && (short - needed).abs() < 0.5,
         "coxa at {got:.1} units after 0.5 s, goal {goal}, load {:.3} N·m needs {needed:.1}",
         s.load_nm
     );
-    assert!(s.speed_rad_s.abs() < 0.01 && s.load_nm > 0.0, "{s:?}");
+    assert!(
+        s.speed_rad_s.abs() < 0.01 && sense * s.load_nm > 0.0,
+        "{s:?}"
+    );
     let snap = backend.handle().snapshot();
     assert!((snap.sim_time_s - 0.7).abs() < 1e-9, "{}", snap.sim_time_s);
     assert!(snap.min_up_z > 0.99 && snap.error.is_none(), "{snap:?}");
@@ -93,7 +99,7 @@ fn sim_backend_mirrored_servo_reports_mirrored_position_and_load() {
     let plus = RobotDescription::phantomx();
     let mut minus = plus.clone();
     for leg in &mut minus.legs {
-        leg.servo_directions = [-1, -1, -1];
+        leg.servo_directions = leg.servo_directions.map(|d| -d);
     }
     let mut a = SimServoBackend::new(hexapod(&plus));
     let mut b = SimServoBackend::new(hexapod(&minus));
@@ -103,9 +109,12 @@ fn sim_backend_mirrored_servo_reports_mirrored_position_and_load() {
     assert_eq!(goal_a + goal_b, 1024);
     a.command(id, &command(goal_a, true), 0.1);
     b.command(id, &command(goal_b, true), 0.1);
-    // Mid-move and afterwards, coxa, femur and tibia of the LF leg (IDs 2, 4, 6).
+    // Mid-move and afterwards, coxa, femur and tibia of the LF leg.
+    let lf: Vec<u8> = (0..3)
+        .map(|j| plus.servo_map().of_joint(0, j).unwrap().id)
+        .collect();
     for t in [0.15, 0.4] {
-        for id in [2u8, 4, 6] {
+        for &id in &lf {
             let (sa, sb) = (a.state(id, t), b.state(id, t));
             assert!(
                 (units(&sa) + units(&sb) - 1024.0).abs() < 1e-9,
@@ -162,7 +171,11 @@ fn sim_backend_snapshot_matches_the_hexapod() {
         twin.receive(t, &mut scratch).unwrap();
         if k == 5 {
             backend.command(id, &command(goal, true), t);
-            twin.set_joint_goal_units(0, goal).unwrap();
+            // The same joint angle in the simulator's own units (no direction, no offset).
+            let map = robot.servo_map();
+            let angle = map.units_to_angle(map.of_joint(0, 0).unwrap(), f64::from(goal));
+            let units = twin.servo_model().angle_to_units(angle);
+            twin.set_joint_goal_units(0, units).unwrap();
         }
         let snap = handle.snapshot();
         // Bit for bit: the backend steps the same physics the Plant does.

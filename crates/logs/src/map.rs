@@ -132,6 +132,17 @@ pub enum Format {
     Auto,
 }
 
+impl Format {
+    /// Lower-case name, as in the map file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Wide => "wide",
+            Format::Long => "long",
+            Format::Auto => "auto",
+        }
+    }
+}
+
 /// What to do with a value equal to the same signal's previous one.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

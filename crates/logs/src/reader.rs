@@ -251,7 +251,7 @@ enum Layout {
 pub struct CsvLog<R: Read> {
     file: String,
     map: RobotMap,
-    rdr: csv::Reader<R>,
+    rdr: csv::Reader<LineCap<R>>,
     header: Vec<String>,
     layout: Layout,
     record: csv::ByteRecord,
@@ -260,6 +260,55 @@ pub struct CsvLog<R: Read> {
     last_value: Vec<(f64, f64)>,
     last_time: Option<f64>,
     counters: ReadCounters,
+}
+
+/// The longest line a log may have, bytes (a line of a 1 kHz log with hundreds of columns is
+/// a few kilobytes); a longer one is an error rather than a buffer that grows until memory
+/// runs out.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// A reader that fails once a line grows longer than its cap: the CSV reader buffers a whole
+/// record, so without it a file with no newline would be read into memory entire.
+pub struct LineCap<R> {
+    inner: R,
+    cap: usize,
+    run: usize,
+    line: u64,
+}
+
+impl<R> LineCap<R> {
+    /// `inner`, failing on a line longer than `cap` bytes.
+    pub fn new(inner: R, cap: usize) -> Self {
+        LineCap {
+            inner,
+            cap,
+            run: 0,
+            line: 1,
+        }
+    }
+}
+
+impl<R: Read> Read for LineCap<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let chunk = &buf[..n];
+        // Reads are far shorter than the cap, so a line over it spans reads: counting the
+        // bytes since the last newline is enough.
+        match chunk.iter().rposition(|&b| b == b'\n') {
+            Some(last) => {
+                self.line += chunk.iter().filter(|&&b| b == b'\n').count() as u64;
+                self.run = n - last - 1;
+            }
+            None => self.run += n,
+        }
+        if self.run > self.cap {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("line {} is longer than {} bytes", self.line, self.cap),
+            ));
+        }
+        Ok(n)
+    }
 }
 
 /// Values that mean "missing".
@@ -280,7 +329,7 @@ impl<R: Read> CsvLog<R> {
             // would then leave them out.
             .comment(None)
             .trim(csv::Trim::All)
-            .from_reader(input);
+            .from_reader(LineCap::new(input, MAX_LINE_BYTES));
         let mut head = csv::ByteRecord::new();
         let at = |line: u64, column: Option<(usize, String)>| Location {
             file: file.to_string(),

@@ -14,7 +14,7 @@ use std::io::Write;
 use terrastride_core::binner::Estimate;
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 
-use crate::map::RobotMap;
+use crate::map::{Format, RobotMap};
 use crate::replay::{ReplayCycle, ReplaySummary};
 
 /// Header of `cycles.csv`.
@@ -133,10 +133,10 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
     writeln!(w, "map             {}", s.map)?;
     writeln!(
         w,
-        "rows            {} ({} readings; {:?} format), time {:.3}–{:.3} s",
+        "rows            {} ({} readings; {} format), time {:.3}–{:.3} s",
         r.rows,
         r.readings,
-        r.format,
+        r.format.map_or("unknown", Format::name),
         r.first_time_s.unwrap_or(f64::NAN),
         r.last_time_s.unwrap_or(f64::NAN)
     )?;
@@ -221,6 +221,16 @@ impl<W: Write> JsonStream<W> {
         }
         self.first = false;
         serde_json::to_writer(&mut self.out, c).map_err(std::io::Error::other)
+    }
+
+    /// Close the cycles and end the document with an `error` object instead of a summary, so
+    /// that what was written stays valid JSON when the replay fails part way.
+    pub fn fail(mut self, message: &str) -> std::io::Result<W> {
+        self.out.write_all(b"],\"error\":{\"message\":")?;
+        serde_json::to_writer(&mut self.out, message).map_err(std::io::Error::other)?;
+        self.out.write_all(b"}}\n")?;
+        self.out.flush()?;
+        Ok(self.out)
     }
 
     /// Close the cycles, write the summary and finish.

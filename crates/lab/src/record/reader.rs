@@ -1,7 +1,11 @@
 //! [`read_log`]: a terrastride MCAP log back into its ticks, cycle records and sweep trials.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
 use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use terrastride_core::telemetry::ServoSample;
 use terrastride_gait::controller::CycleRecord;
@@ -147,21 +151,21 @@ struct PartialTick {
     truth: Option<Vec<GroundTruthSample>>,
 }
 
-/// Read a log. On damage returns the [`ReplayError::Damaged`] error *and* the records before
+/// The longest record a log may hold, bytes (a tick's telemetry is a few kilobytes, a chunk a
+/// few megabytes); a longer one is damage, not a buffer that grows until memory runs out.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// Read a log, streaming. On damage returns the [`ReplayError::Damaged`] error *and* the records before
 /// it (complete ticks only).
 pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
     let mut log = TrialLog::default();
-    let bytes = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(source) => {
-            return (
-                log,
-                Some(ReplayError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                }),
-            );
-        }
+    let io_error = |source| ReplayError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(source) => return (log, Some(io_error(source))),
     };
     let mut partial: BTreeMap<u64, PartialTick> = BTreeMap::new();
     let damaged = |log: &TrialLog, source: mcap::McapError| ReplayError::Damaged {
@@ -170,16 +174,13 @@ pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
         cycles: log.cycles.len(),
         source,
     };
-    let stream = match mcap::MessageStream::new_with_options(
-        &bytes,
-        mcap::read::Options::ValidateChunkCrcs.into(),
-    ) {
-        Ok(s) => s,
-        Err(e) => {
-            let d = damaged(&log, e);
-            return (log, Some(d));
-        }
-    };
+    // Streamed: the reader holds one chunk at a time, whatever the file's size.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let mut topics: HashMap<u16, String> = HashMap::new();
     fn parse<T: serde::de::DeserializeOwned>(
         path: &Path,
         index: usize,
@@ -193,47 +194,76 @@ pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
             source: e,
         })
     }
-    for (index, m) in stream.enumerate() {
-        let m = match m {
-            Ok(m) => m,
+    // Messages read so far (their index in the file names a message that does not parse).
+    let mut index = 0usize;
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                match file.read(reader.insert(need)) {
+                    Ok(n) => reader.notify_read(n),
+                    Err(source) => return (log, Some(io_error(source))),
+                }
+                continue;
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => (opcode, data),
             Err(e) => {
                 let d = damaged(&log, e);
                 return (log, Some(d));
             }
         };
-        let topic = m.channel.topic.as_str();
+        let (channel_id, data) = match mcap::parse_record(opcode, data) {
+            Ok(Record::Channel(c)) => {
+                topics.insert(c.id, c.topic);
+                continue;
+            }
+            Ok(Record::Message { header, data }) => (header.channel_id, data),
+            Ok(_) => continue,
+            Err(e) => {
+                let d = damaged(&log, e);
+                return (log, Some(d));
+            }
+        };
+        let Some(topic) = topics.get(&channel_id) else {
+            let d = damaged(
+                &log,
+                mcap::McapError::UnknownChannel(index as u32, channel_id),
+            );
+            return (log, Some(d));
+        };
+        let topic = topic.as_str();
+        let this = index;
+        index += 1;
+        let index = this;
         let r: Result<(), ReplayError> = (|| {
             match topic {
-                "/terrastride/header" => log.header = Some(parse(path, index, topic, &m.data)?),
+                "/terrastride/header" => log.header = Some(parse(path, index, topic, &data)?),
                 "/terrastride/trial" => {
-                    let t: TrialMsg = parse(path, index, topic, &m.data)?;
+                    let t: TrialMsg = parse(path, index, topic, &data)?;
                     log.trials.push(LoggedTrial {
                         start: t.trial,
                         first_tick: t.first_tick as usize,
                         first_cycle: t.first_cycle as usize,
                     });
                 }
-                "/terrastride/trial_result" => {
-                    log.results.push(parse(path, index, topic, &m.data)?)
-                }
+                "/terrastride/trial_result" => log.results.push(parse(path, index, topic, &data)?),
                 "/gait/cycle" => {
-                    let c: CycleMsg = parse(path, index, topic, &m.data)?;
+                    let c: CycleMsg = parse(path, index, topic, &data)?;
                     log.cycles.push((c.stage, c.record));
                 }
                 "/telemetry/servo" => {
-                    let t: TickMsg<ServoSample> = parse(path, index, topic, &m.data)?;
+                    let t: TickMsg<ServoSample> = parse(path, index, topic, &data)?;
                     let p = partial.entry(t.tick).or_default();
                     p.now_s = t.now_s;
                     p.servo = Some(t.samples);
                 }
                 "/telemetry/bus_current" => {
-                    let t: TickMsg<CurrentSample> = parse(path, index, topic, &m.data)?;
+                    let t: TickMsg<CurrentSample> = parse(path, index, topic, &data)?;
                     let p = partial.entry(t.tick).or_default();
                     p.now_s = t.now_s;
                     p.current = Some(t.samples);
                 }
                 "/ground_truth" => {
-                    let t: TickMsg<GroundTruthSample> = parse(path, index, topic, &m.data)?;
+                    let t: TickMsg<GroundTruthSample> = parse(path, index, topic, &data)?;
                     let p = partial.entry(t.tick).or_default();
                     p.now_s = t.now_s;
                     p.truth = Some(t.samples);

@@ -1,0 +1,70 @@
+//! Stop requests from outside the process. SIGINT (Ctrl-C), SIGTERM (`kill`, `systemctl
+//! stop`, `timeout`, a container's stop) and SIGHUP (the terminal closed, an SSH session
+//! dropped) all ask for the same safe stop: without a handler the last two would kill the
+//! process on the spot, leaving a robot's servos holding torque. Each signal is counted, so a
+//! second one can escalate (torque off at once), and the last one is named in the report.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
+
+use anyhow::{Context, Result};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+use signal_hook::iterator::Signals;
+
+/// The signals that ask for a stop, counted as they arrive.
+#[derive(Clone)]
+pub struct StopSignals {
+    count: Arc<AtomicUsize>,
+    last: Arc<AtomicI32>,
+}
+
+impl StopSignals {
+    /// Catch SIGINT, SIGTERM and SIGHUP from now on (a thread counts them).
+    pub fn install() -> Result<Self> {
+        let mut signals = Signals::new([SIGINT, SIGTERM, SIGHUP])
+            .context("installing the handler of SIGINT, SIGTERM and SIGHUP")?;
+        let stop = StopSignals {
+            count: Arc::new(AtomicUsize::new(0)),
+            last: Arc::new(AtomicI32::new(0)),
+        };
+        let seen = stop.clone();
+        std::thread::Builder::new()
+            .name("stop-signals".into())
+            .spawn(move || {
+                for sig in signals.forever() {
+                    seen.last.store(sig, Ordering::SeqCst);
+                    seen.count.fetch_add(1, Ordering::SeqCst);
+                }
+            })
+            .context("starting the signal thread")?;
+        Ok(stop)
+    }
+
+    /// Stop signals received so far.
+    pub fn count(&self) -> usize {
+        self.count.load(Ordering::SeqCst)
+    }
+
+    /// Why the last signal asked to stop, in words (`None` before any).
+    pub fn reason(&self) -> Option<&'static str> {
+        match self.last.load(Ordering::SeqCst) {
+            0 => None,
+            SIGINT => Some("interrupted (Ctrl-C)"),
+            SIGTERM => Some("terminated (SIGTERM)"),
+            SIGHUP => Some("hung up (SIGHUP: the terminal or session closed)"),
+            _ => Some("stopped by a signal"),
+        }
+    }
+}
+
+/// A run that stopped safely before its planned end (a signal, a servo fault): its report is
+/// printed, and the process exits with [`STOPPED_EARLY_EXIT_CODE`].
+#[derive(Debug, thiserror::Error)]
+#[error("stopped before the planned end: {reason}")]
+pub struct StoppedEarly {
+    /// Why.
+    pub reason: String,
+}
+
+/// The exit status of a run that stopped safely before its planned end.
+pub const STOPPED_EARLY_EXIT_CODE: u8 = 3;
