@@ -18,6 +18,8 @@ use terrastride_lab::record::{
 };
 use terrastride_sim::terrain::Terrain;
 
+use crate::signals::{StopOnSignal, StopSignals, stopped_early};
+
 /// Which objective, on the command line.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ObjectiveArg {
@@ -279,17 +281,27 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         1000,
         "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
     );
-    let mut none = terrastride_lab::trial::NoObserver;
-    let observer: &mut dyn terrastride_lab::trial::TrialObserver = match recorder.as_mut() {
-        Some(r) => r,
-        None => &mut none,
+    let progress = |f: f64| b.set_position((f * 1000.0) as u64);
+    let report = match recorder.as_mut() {
+        // With a log or a live server, a stop signal ends the trial and closes them cleanly.
+        Some(r) => {
+            let mut observer = StopOnSignal {
+                inner: r,
+                signals: StopSignals::install()?,
+            };
+            terrastride_lab::sim::adapt_observed(terrain, args.seed, &spec, &mut observer, progress)
+        }
+        None => terrastride_lab::sim::adapt_observed(
+            terrain,
+            args.seed,
+            &spec,
+            &mut terrastride_lab::trial::NoObserver,
+            progress,
+        ),
     };
-    let report = terrastride_lab::sim::adapt_observed(terrain, args.seed, &spec, observer, |f| {
-        b.set_position((f * 1000.0) as u64)
-    });
     // Close the log even when the trial failed: what it recorded up to there is intact.
     close_recorder(recorder)?;
-    let report = report?;
+    let report = report.map_err(stopped_early)?;
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
@@ -465,9 +477,13 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
     };
     let report = match args.streams.open(&header, &RobotDescription::phantomx())? {
         Some(mut recorder) => {
-            let r = characterise_observed(&terrain, args.seed, &spec, &mut recorder, &|| b.inc(1));
+            let mut observer = StopOnSignal {
+                inner: &mut recorder,
+                signals: StopSignals::install()?,
+            };
+            let r = characterise_observed(&terrain, args.seed, &spec, &mut observer, &|| b.inc(1));
             close_recorder(Some(recorder))?;
-            r?
+            r.map_err(stopped_early)?
         }
         None => characterise_on_terrain(&terrain, args.seed, &spec, &|| b.inc(1))?,
     };

@@ -10,6 +10,11 @@ use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
 use anyhow::{Context, Result};
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use signal_hook::iterator::Signals;
+use terrastride_gait::controller::CycleRecord;
+use terrastride_gait::cpg::TripodCpg;
+use terrastride_gait::plant::{JointGoals, Telemetry};
+use terrastride_lab::experiments::{SweepObserver, SweepTrial, TrialStart};
+use terrastride_lab::trial::{Stage, TrialObserver};
 
 /// The signals that ask for a stop, counted as they arrive.
 #[derive(Clone)]
@@ -68,3 +73,49 @@ pub struct StoppedEarly {
 
 /// The exit status of a run that stopped safely before its planned end.
 pub const STOPPED_EARLY_EXIT_CODE: u8 = 3;
+
+/// An observer (a recorder, a live server) that also ends the trial on a stop signal, so that
+/// its outputs are closed cleanly (the MCAP file complete, the server stopped) rather than
+/// cut off when the process is killed.
+pub struct StopOnSignal<'a, O: ?Sized> {
+    /// The observer shown everything.
+    pub inner: &'a mut O,
+    /// The signals that end the trial.
+    pub signals: StopSignals,
+}
+
+impl<O: TrialObserver + ?Sized> TrialObserver for StopOnSignal<'_, O> {
+    fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
+        self.inner.tick(now_s, goals, telemetry);
+    }
+    fn gait_phase(&mut self, now_s: f64, cpg: &TripodCpg) {
+        self.inner.gait_phase(now_s, cpg);
+    }
+    fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
+        self.inner.cycle(record, stage);
+    }
+    fn stop_requested(&mut self) -> Option<String> {
+        if self.signals.count() > 0 {
+            return self.signals.reason().map(str::to_string);
+        }
+        self.inner.stop_requested()
+    }
+}
+
+impl<O: SweepObserver + ?Sized> SweepObserver for StopOnSignal<'_, O> {
+    fn begin_trial(&mut self, trial: &TrialStart) {
+        self.inner.begin_trial(trial);
+    }
+    fn end_trial(&mut self, trial: &SweepTrial) {
+        self.inner.end_trial(trial);
+    }
+}
+
+/// The error of a trial that a stop signal ended, as the command line reports it (its outputs
+/// closed, exit status [`STOPPED_EARLY_EXIT_CODE`]); other errors pass through.
+pub fn stopped_early(e: terrastride_lab::LabError) -> anyhow::Error {
+    match e {
+        terrastride_lab::LabError::Stopped { reason } => StoppedEarly { reason }.into(),
+        other => other.into(),
+    }
+}

@@ -11,6 +11,8 @@ use terrastride_core::binner::Estimate;
 use terrastride_gait::cpg::GaitParams;
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::csv_log::CsvRecorder;
+
+use crate::signals::{StopOnSignal, StopSignals};
 use terrastride_lab::trial::{Observers, TrialObserver};
 use terrastride_lab::walk::{WalkReport, WalkSpec, walk_on_sim};
 use terrastride_sim::hexapod::TelemetryConfig;
@@ -124,17 +126,35 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
     if let Some(m) = &mut recorder {
         observers.push(m);
     }
-    let report = walk_on_sim(&spec, &mut Observers(observers), |f| {
+    // With a log or a live server, a stop signal ends the walk and closes them cleanly.
+    let signals = if observers.is_empty() {
+        None
+    } else {
+        Some(StopSignals::install()?)
+    };
+    let mut observers = Observers(observers);
+    let progress = |f: f64| {
         if let Some(b) = &bar {
             b.set_position((f * 1000.0) as u64);
         }
-    });
+    };
+    let report = match signals {
+        Some(signals) => {
+            let mut observer = StopOnSignal {
+                inner: &mut observers,
+                signals,
+            };
+            walk_on_sim(&spec, &mut observer, progress)
+        }
+        None => walk_on_sim(&spec, &mut observers, progress),
+    };
+    drop(observers);
     // Close the log even when the walk failed: what it recorded up to there is intact.
     crate::experiments::close_recorder(recorder)?;
     if let Some(w) = csv {
         w.finish()?;
     }
-    let report = report?;
+    let report = report.map_err(crate::signals::stopped_early)?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }

@@ -156,3 +156,34 @@ fn live_without_the_feature_says_how_to_build_it() {
         "{e}"
     );
 }
+
+/// A stop signal to a recording run ends it cleanly: the walk stops, the MCAP file is closed
+/// whole (it reads back without damage), and the exit status says the run stopped early.
+#[test]
+fn a_stop_signal_closes_the_recording_whole() {
+    for (signal, named) in [("-TERM", "SIGTERM"), ("-INT", "Ctrl-C")] {
+        let log = temp_file(&format!("signal{signal}.mcap"));
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_terrastride"))
+            .args(walk("60", &["--record", log.to_str().unwrap()]))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs(3));
+        let kill = std::process::Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(3), "{named}: {err}");
+        assert!(
+            err.contains("stopped before the planned end") && err.contains(named),
+            "{err}"
+        );
+        let (read, damage) = terrastride_lab::record::read_log(&log);
+        assert!(damage.is_none(), "{named}: {damage:?}");
+        assert!(read.ticks.len() > 50, "{named}: {} ticks", read.ticks.len());
+    }
+}

@@ -94,6 +94,12 @@ pub enum LabError {
     /// The plant delivered no ground truth (speed) for a window.
     #[error("the plant delivered no ground-truth pose, so speed and cost of transport are unknown")]
     NoGroundTruth,
+    /// The trial was asked to stop before its end ([`trial::TrialObserver::stop_requested`]).
+    #[error("stopped before the planned end: {reason}")]
+    Stopped {
+        /// Why.
+        reason: String,
+    },
     /// The trial ran out of time before its windows were complete.
     #[error("the trial did not complete its windows within {max_duration_s:.1} s of plant time")]
     Incomplete {

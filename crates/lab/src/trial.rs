@@ -52,6 +52,12 @@ pub trait TrialObserver {
     fn cycle(&mut self, record: &CycleRecord, stage: Stage) {
         let _ = (record, stage);
     }
+    /// Asked after every tick of the control loop: a reason ends the trial there with
+    /// [`LabError::Stopped`] (a stop signal, say; the observer's outputs are then closed by
+    /// their owner).
+    fn stop_requested(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// An observer that does nothing.
@@ -76,6 +82,9 @@ impl TrialObserver for Observers<'_> {
         for o in &mut self.0 {
             o.cycle(record, stage);
         }
+    }
+    fn stop_requested(&mut self) -> Option<String> {
+        self.0.iter_mut().find_map(|o| o.stop_requested())
     }
 }
 
@@ -484,6 +493,10 @@ impl<'a, P: Plant> Trial<'a, P> {
                 observer.tick(now_s, &goals, telemetry);
                 observer.gait_phase(now_s, cpg);
                 upcoming = Some(goals.positions_rad);
+                if let Some(reason) = observer.stop_requested() {
+                    failure = Some(LabError::Stopped { reason });
+                    return ControlFlow::Break(());
+                }
                 let tick = Tick {
                     now_s,
                     telemetry,
