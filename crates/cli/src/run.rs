@@ -25,6 +25,8 @@ use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::record::{LogHeader, Recorder};
 use terrastride_lab::robot::{RobotRunReport, RobotRunSpec, RunStage, StopCause, run_robot};
 
+use terrastride_gait::error::chain;
+
 use crate::signals::{StopSignals, StoppedEarly};
 use terrastride_lab::trial::{NoObserver, TrialObserver};
 
@@ -331,19 +333,19 @@ pub fn run(args: &RunArgs) -> Result<()> {
             "TORQUE NOT CONFIRMED OFF: still on {:?}, no answer from {:?}",
             t.still_on, t.unconfirmed
         ),
-        Err(e) => format!("TORQUE NOT CONFIRMED OFF: {e}"),
+        Err(e) => format!("TORQUE NOT CONFIRMED OFF: {}", chain(e)),
     };
     let report = match result {
         Ok(r) => r,
         Err(e) => {
             if let Err(f) = &finished {
-                eprintln!("error: closing the log: {f}");
+                eprintln!("error: closing the log: {}", chain(f));
             }
-            bail!("the run failed: {e} ({torque_note})");
+            bail!("the run failed: {} ({torque_note})", chain(&e));
         }
     };
     finished.context("closing the log")?;
-    let torque_off = torque_off.map_err(|e| anyhow::anyhow!("{torque_note}: {e}"))?;
+    let torque_off = torque_off.map_err(|_| anyhow::anyhow!("{torque_note}"))?;
     if !torque_off.all_off() {
         bail!("{torque_note}");
     }

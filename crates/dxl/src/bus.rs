@@ -257,7 +257,7 @@ impl BusConfig {
 #[derive(Debug, Error)]
 pub enum BusError {
     /// The serial port could not be opened.
-    #[error("cannot open serial port {port}: {source}")]
+    #[error("cannot open serial port {port}")]
     Open {
         /// The path asked for.
         port: String,
@@ -266,7 +266,7 @@ pub enum BusError {
         source: serialport::Error,
     },
     /// Reading or writing the port failed.
-    #[error("serial I/O failed while {during}: {source}")]
+    #[error("serial I/O failed while {during}")]
     Io {
         /// What the bus was doing.
         during: &'static str,
@@ -324,7 +324,7 @@ pub enum BusError {
     #[error("bad packet: {0}")]
     Codec(#[from] CodecError),
     /// A value read does not convert.
-    #[error("servo {id} sent an impossible value: {source}")]
+    #[error("servo {id} sent an impossible value")]
     Conversion {
         /// The servo.
         id: u8,

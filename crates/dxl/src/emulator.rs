@@ -366,14 +366,14 @@ pub struct EmulatorStats {
 #[derive(Debug, Error)]
 pub enum EmulatorError {
     /// The pseudo-terminal could not be made.
-    #[error("cannot open a pseudo-terminal pair: {source}")]
+    #[error("cannot open a pseudo-terminal pair")]
     Pty {
         /// The driver's error.
         #[source]
         source: serialport::Error,
     },
     /// The emulator thread could not be started.
-    #[error("cannot start the emulator thread: {source}")]
+    #[error("cannot start the emulator thread")]
     Thread {
         /// The OS error.
         #[source]

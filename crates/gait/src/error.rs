@@ -88,7 +88,7 @@ pub enum GaitError {
         unit: &'static str,
     },
     /// The IK failed for a goal the CPG produced (should be prevented by the bounds).
-    #[error("leg {leg}: {source}")]
+    #[error("leg {leg}")]
     Ik {
         /// Leg index.
         leg: usize,

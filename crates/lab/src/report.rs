@@ -1045,7 +1045,7 @@ pub fn to_html(blocks: &[Block], svg_of: &dyn Fn(&str) -> Option<String>) -> Str
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     /// A file could not be written.
-    #[error("writing {path}: {source}")]
+    #[error("writing {path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -127,9 +127,34 @@ fn stands_and_holds_height() {
     // Sags by the servo compliance under its weight (a few mm), no more.
     assert!(z < z0 && z0 - z < 0.006, "z0 {z0} z {z}");
     assert!(sim.stats().min_up_z > 0.999);
-    // Standing draw: idle currents plus holding torque, well under the walking figure.
-    let i = sim.bus_current_a();
-    assert!(i > 0.3 + 18.0 * 0.05 && i < 3.0, "{i}");
+    // Standing draw: idle currents (0.3 A of electronics, 18 × 50 mA) plus the holding
+    // torque of the femurs and tibiae, and less than the same robot draws walking on the same
+    // ground (its swing legs accelerate, its support legs push).
+    let standing = sim.bus_current_a();
+    let mut walking_sim = Hexapod::new(
+        &robot,
+        Terrain::builtin("concrete").unwrap(),
+        SimConfig::default(),
+    )
+    .unwrap();
+    let mut cpg = TripodCpg::new(&robot, params(), GaitBounds::for_robot(&robot)).unwrap();
+    let (mut sum, mut n) = (0.0, 0u32);
+    drive(&mut walking_sim, &mut cpg, 0.01, 3.0, |cpg, t| {
+        if cpg.time_s() > 1.0 {
+            for c in &t.bus_current {
+                sum += c.bus_current_a;
+                n += 1;
+            }
+        }
+    })
+    .unwrap();
+    let walking = sum / f64::from(n);
+    eprintln!("standing {standing:.3} A, walking {walking:.3} A");
+    assert!(standing > 0.3 + 18.0 * 0.05, "{standing} A");
+    assert!(
+        standing < walking,
+        "standing {standing} A, walking {walking} A"
+    );
 }
 
 fn short_walk(seed: u64, telemetry: TelemetryConfig) -> (Telemetry, [f64; 3], Vec<[f64; 3]>) {
