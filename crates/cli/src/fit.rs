@@ -43,10 +43,42 @@ struct FitInput {
     ub: Option<Vec<f64>>,
     /// Names of the gait-parameter columns, in order (default `LH`, `SL`).
     gait_parameters: Option<Vec<String>>,
-    /// Per characteristic, in file order.
+    /// Per characteristic, in file order (a name given twice is refused).
+    #[serde(default, deserialize_with = "unique_names")]
     characteristics: Option<IndexMap<String, CharacteristicInput>>,
     /// The weighted gait problem to solve with the fitted models.
     gait_canonical: Option<CanonicalInput>,
+}
+
+/// The characteristics by name, refusing a name given twice (JSON itself allows it, and a
+/// plain map would keep the last silently).
+fn unique_names<'de, D>(d: D) -> Result<Option<IndexMap<String, CharacteristicInput>>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    struct Names;
+    impl<'de> serde::de::Visitor<'de> for Names {
+        type Value = IndexMap<String, CharacteristicInput>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("an object of characteristics by name")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(
+            self,
+            mut a: A,
+        ) -> Result<Self::Value, A::Error> {
+            let mut out = IndexMap::new();
+            while let Some((name, c)) = a.next_entry::<String, CharacteristicInput>()? {
+                if out.contains_key(&name) {
+                    return Err(serde::de::Error::custom(format!(
+                        "characteristic \"{name}\" is given twice"
+                    )));
+                }
+                out.insert(name, c);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_map(Names).map(Some)
 }
 
 /// One characteristic's data.

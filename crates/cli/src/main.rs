@@ -1,6 +1,8 @@
 //! `terrastride`: proprioceptive terrain characterisation and online gait adaptation for
 //! legged robots. This binary parses, validates, calls the libraries, and reports errors once.
 
+use std::io::Write;
+
 use clap::{Parser, Subcommand};
 
 #[cfg(unix)]
@@ -46,7 +48,7 @@ enum Command {
     ///
     /// Ctrl-C, SIGTERM and SIGHUP (a `kill`, `systemctl stop`, a closed terminal) all stop
     /// safely: ramp to the neutral stance, hold it, switch the torque off and read it back; a
-    /// second signal during that stop switches the torque off at once. Exit status: 0 when the
+    /// second Ctrl-C more than 0.5 s into that stop switches the torque off at once. Exit status: 0 when the
     /// walk ran its full --duration, 3 when it stopped safely before (a signal or a servo
     /// fault; the report says which), 1 on an error, 2 on a usage error.
     Run(run::RunArgs),
@@ -103,12 +105,14 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // A safe stop before the planned end: its report is out; say why, in the status too.
+        // Written without panicking: after a hang-up stderr is gone, and the status must
+        // still come out.
         Err(e) if e.is::<signals::StoppedEarly>() => {
-            eprintln!("{e:#}");
+            let _ = writeln!(std::io::stderr(), "{e:#}");
             std::process::ExitCode::from(signals::STOPPED_EARLY_EXIT_CODE)
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            let _ = writeln!(std::io::stderr(), "error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

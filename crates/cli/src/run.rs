@@ -8,6 +8,8 @@
 //! servo silent for `--max-silence`), ramp to the neutral stance, hold it for `--hold`, and
 //! switch every servo's torque off. Every sample that arrives is recorded with `--record`.
 //! SIGTERM and SIGHUP (a `kill`, a closed terminal) stop the same way as Ctrl-C. The exit
+//! A Ctrl-C pressed again more than half a second into the stop abandons the ramp and hold
+//! and switches the torque off at once. The exit
 //! status is 0 only when the walk ran its full `--duration`; a safe stop before it (a
 //! signal, a servo fault) prints the report and exits with 3; an error exits with 1.
 
@@ -32,6 +34,10 @@ use terrastride_lab::trial::{NoObserver, TrialObserver};
 
 /// Scans of one ID (each a PING and one retry) before a servo counts as missing.
 const PRESENCE_TRIES: usize = 4;
+
+/// Ctrl-C presses in the first this long of the stop (s) do not abandon it: they are taken
+/// as the same request, pressed twice in a hurry.
+const ESCALATION_DEBOUNCE_S: f64 = 0.5;
 
 /// Options of `terrastride run`.
 #[derive(Args, Debug, Clone)]
@@ -184,6 +190,10 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &spec,
         ));
     }
+    // From here on a stop signal (Ctrl-C, SIGTERM, SIGHUP) asks for the safe stop (ramp to
+    // the stance, hold, torque off) rather than killing the process; a second Ctrl-C during
+    // the stop switches the torque off at once.
+    let signals = StopSignals::install()?;
     let mut bus = args.bus.open()?;
 
     // Every servo must answer before anything moves. A noisy bus gets a few tries per servo
@@ -252,9 +262,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     bus.reset_stats();
 
-    // A stop signal once (Ctrl-C, SIGTERM, SIGHUP): the safe stop (ramp to the stance, hold,
-    // torque off). Another during the stop: torque off at once.
-    let signals = StopSignals::install()?;
+    if let Some(reason) = signals.reason() {
+        return Err(StoppedEarly {
+            reason: format!("{reason} while the servos were scanned; nothing was moved"),
+        }
+        .into());
+    }
 
     let mut recorder = match &args.record {
         Some(path) => {
@@ -299,17 +312,20 @@ pub fn run(args: &RunArgs) -> Result<()> {
         );
         b
     };
-    let mut interrupts_at_stop: Option<usize> = None;
-    let mut should_stop = |_now_s: f64, stage: RunStage| -> Option<String> {
+    // The stop's start (plant time) and the Ctrl-C presses counted so far: only a Ctrl-C
+    // pressed after the debounce abandons the stop. SIGTERM and SIGHUP never do: one request
+    // from a supervisor or a dropped session often comes as two signals milliseconds apart.
+    let mut stop_began: Option<(f64, usize)> = None;
+    let mut should_stop = |now_s: f64, stage: RunStage| -> Option<String> {
         let pressed = signals.count();
         if stage == RunStage::Stopping {
-            let before = *interrupts_at_stop.get_or_insert(pressed);
-            return (pressed > before).then(|| {
-                format!(
-                    "{} during the stop",
-                    signals.reason().unwrap_or("a stop signal")
-                )
-            });
+            let interrupts = signals.interrupts();
+            let (began_s, before) = stop_began.get_or_insert((now_s, interrupts));
+            if now_s - *began_s < ESCALATION_DEBOUNCE_S {
+                *before = interrupts;
+                return None;
+            }
+            return (interrupts > *before).then(|| "a second Ctrl-C during the stop".into());
         }
         if pressed > 0 {
             return Some(signals.reason().unwrap_or("stopped by a signal").into());
@@ -339,7 +355,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         Ok(r) => r,
         Err(e) => {
             if let Err(f) = &finished {
-                eprintln!("error: closing the log: {}", chain(f));
+                let _ = writeln!(std::io::stderr(), "error: closing the log: {}", chain(f));
             }
             bail!("the run failed: {} ({torque_note})", chain(&e));
         }
@@ -396,9 +412,10 @@ pub fn run(args: &RunArgs) -> Result<()> {
     } else {
         print_text(&mut std::io::stdout().lock(), &out)
     };
-    crate::experiments::print_or_pipe(printed)?;
     match &report.stopped {
-        StopCause::Duration => Ok(()),
+        StopCause::Duration => crate::experiments::print_or_pipe(printed),
+        // After a hang-up the terminal is gone (writes fail with EIO): the report is lost,
+        // but the exit status still says the run stopped safely.
         StopCause::Requested { reason, .. } => Err(StoppedEarly {
             reason: reason.clone(),
         }

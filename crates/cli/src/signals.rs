@@ -1,8 +1,9 @@
 //! Stop requests from outside the process. SIGINT (Ctrl-C), SIGTERM (`kill`, `systemctl
 //! stop`, `timeout`, a container's stop) and SIGHUP (the terminal closed, an SSH session
 //! dropped) all ask for the same safe stop: without a handler the last two would kill the
-//! process on the spot, leaving a robot's servos holding torque. Each signal is counted, so a
-//! second one can escalate (torque off at once), and the last one is named in the report.
+//! process on the spot, leaving a robot's servos holding torque. Each signal is counted, and
+//! Ctrl-C presses on their own, so a second Ctrl-C can escalate (torque off at once); the last
+//! signal is named in the report.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
@@ -20,6 +21,7 @@ use terrastride_lab::trial::{Stage, TrialObserver};
 #[derive(Clone)]
 pub struct StopSignals {
     count: Arc<AtomicUsize>,
+    interrupts: Arc<AtomicUsize>,
     last: Arc<AtomicI32>,
 }
 
@@ -30,6 +32,7 @@ impl StopSignals {
             .context("installing the handler of SIGINT, SIGTERM and SIGHUP")?;
         let stop = StopSignals {
             count: Arc::new(AtomicUsize::new(0)),
+            interrupts: Arc::new(AtomicUsize::new(0)),
             last: Arc::new(AtomicI32::new(0)),
         };
         let seen = stop.clone();
@@ -38,6 +41,9 @@ impl StopSignals {
             .spawn(move || {
                 for sig in signals.forever() {
                     seen.last.store(sig, Ordering::SeqCst);
+                    if sig == SIGINT {
+                        seen.interrupts.fetch_add(1, Ordering::SeqCst);
+                    }
                     seen.count.fetch_add(1, Ordering::SeqCst);
                 }
             })
@@ -48,6 +54,11 @@ impl StopSignals {
     /// Stop signals received so far.
     pub fn count(&self) -> usize {
         self.count.load(Ordering::SeqCst)
+    }
+
+    /// Ctrl-C presses (SIGINT) received so far.
+    pub fn interrupts(&self) -> usize {
+        self.interrupts.load(Ordering::SeqCst)
     }
 
     /// Why the last signal asked to stop, in words (`None` before any).

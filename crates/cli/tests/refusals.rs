@@ -126,6 +126,14 @@ fn fit_refuses_a_failed_fit_and_inconsistent_input() {
         r#"{"gait_parameters": ["LH", "LH"], "characteristics": {"s": {"LH": [30, 40], "y": [1, 2]}}}"#,
     );
     fails_with(&["fit", "--input", dup.to_str().unwrap()], "named twice");
+    let twice = write(
+        "twice.json",
+        r#"{"characteristics": {"s": {"LH": [30, 40, 50], "SL": [100, 200, 300], "y": [1, 2, 3]}, "s": {"LH": [30, 40, 50], "SL": [100, 200, 300], "y": [3, 2, 1]}}}"#,
+    );
+    fails_with(
+        &["fit", "--input", twice.to_str().unwrap()],
+        "characteristic \"s\" is given twice",
+    );
 
     let outside = write(
         "x0.json",

@@ -261,13 +261,63 @@ fn run_ctrl_c_stops_safely_and_the_log_replays_bit_for_bit() {
     );
 }
 
+/// Ctrl-C pressed twice in a hurry is one request: the stop goes on. Pressed again more than
+/// half a second into the stop, it abandons the ramp and hold and cuts the torque at once.
+#[test]
+fn run_a_second_ctrl_c_after_the_debounce_cuts_the_torque_at_once() {
+    let _one_at_a_time = common::realtime_lock();
+    let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
+    let port = em.port_path().unwrap().to_string();
+    let mut child = spawn_run(&port, "--duration 60 --hold 20", None);
+    std::thread::sleep(Duration::from_secs(6));
+    let interrupt = |child: &std::process::Child| {
+        let kill = std::process::Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+    };
+    interrupt(&child);
+    std::thread::sleep(Duration::from_millis(30));
+    interrupt(&child);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "a double press within the debounce abandoned the 20 s hold"
+    );
+    assert!(
+        (1..=18).all(|id| torque_enabled(&em, id)),
+        "holding the stance"
+    );
+    interrupt(&child);
+    let o = child.wait_with_output().unwrap();
+    let v = json_with_status(&o, 3);
+    assert_eq!(
+        v["run"]["stop_abandoned"],
+        "a second Ctrl-C during the stop"
+    );
+    assert_eq!(
+        v["run"]["stopped"]["requested"]["reason"],
+        "interrupted (Ctrl-C)"
+    );
+    assert!((1..=18).all(|id| !torque_enabled(&em, id)));
+}
+
 /// What a `kill`, `systemctl stop`, `timeout` or a closed terminal sends: each stops the walk
 /// through the same safe stop as Ctrl-C, every servo's torque ends off, and the exit status
 /// says the run did not reach its planned end.
 #[test]
 fn run_stops_safely_on_sigterm_and_sighup() {
     let _one_at_a_time = common::realtime_lock();
-    for (signal, named) in [("-TERM", "SIGTERM"), ("-HUP", "SIGHUP")] {
+    // The last: SIGTERM then SIGHUP 5 ms apart, as `systemctl stop` sends them with
+    // SendSIGHUP=yes; one request, so the stop still runs to its end.
+    let cases: [(&[&str], &[&str]); 3] = [
+        (&["-TERM"], &["SIGTERM"]),
+        (&["-HUP"], &["SIGHUP"]),
+        (&["-TERM", "-HUP"], &["SIGTERM", "SIGHUP"]),
+    ];
+    for (signals, names) in cases {
+        let named = names.join(" then ");
         let em = Emulator::spawn_pty(EmulatorConfig::default(), KinematicBackend::new()).unwrap();
         let port = em.port_path().unwrap().to_string();
         let child = spawn_run(&port, "--duration 60 --hold 0.3", None);
@@ -277,15 +327,21 @@ fn run_stops_safely_on_sigterm_and_sighup() {
             (1..=18).all(|id| torque_enabled(&em, id)),
             "{named}: torque on while walking"
         );
-        let kill = std::process::Command::new("kill")
-            .args([signal, &child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(kill.success());
+        for signal in signals {
+            let kill = std::process::Command::new("kill")
+                .args([*signal, &child.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(kill.success());
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let o = child.wait_with_output().unwrap();
         let v = json_with_status(&o, 3);
         let reason = v["run"]["stopped"]["requested"]["reason"].as_str().unwrap();
-        assert!(reason.contains(named), "{named}: {reason}");
+        assert!(
+            names.iter().any(|n| reason.contains(n)),
+            "{named}: {reason}"
+        );
         assert!(v["run"]["walked_s"].as_f64().unwrap() < 10.0, "{named}");
         assert!(
             v["run"]["stop_abandoned"].is_null(),

@@ -288,7 +288,9 @@ impl<T: Transport> DxlPlant<T> {
         let asked = self.host_s();
         let result = self.bus.read_telemetry(channel.id);
         let now = self.host_s();
-        if matches!(result, Err(BusError::Timeout { .. })) {
+        // No back-off before the first goals: the start pose is read then, and every servo
+        // must get its tries in the half second that read has.
+        if self.torque_on && matches!(result, Err(BusError::Timeout { .. })) {
             let pause = (2.0 * self.backoff[k].1).clamp(FIRST_BACKOFF_S, MAX_BACKOFF_S);
             self.backoff[k] = (now + pause, pause);
         } else {
@@ -352,15 +354,27 @@ impl<T: Transport> DxlPlant<T> {
             Err(BusError::Conversion { .. }) => self.lock().channels[k].corrupted += 1,
             Err(e) => return Err(e.into()),
         }
-        let silence = now - self.silent_since[k];
-        if silence > self.config.max_silence.as_secs_f64() {
+        Ok(())
+    }
+
+    /// Ask for a stop if any servo has been silent (no valid reply) longer than
+    /// `max_silence` at host time `now_s`. Checked for every servo on every `receive`, so a
+    /// servo that is not being polled at all is caught too.
+    fn check_silence(&mut self, now_s: f64) {
+        let limit = self.config.max_silence.as_secs_f64();
+        for k in 0..self.map.channels().len() {
+            let silence = now_s - self.silent_since[k];
+            if silence <= limit {
+                continue;
+            }
+            let channel = self.map.channels()[k];
             {
                 let mut h = self.lock();
                 let c = &mut h.channels[k];
                 c.longest_silence_s = c.longest_silence_s.max(silence);
             }
             self.request_stop(
-                now,
+                now_s,
                 format!(
                     "servo {} (leg {}, {}) silent for {silence:.1} s",
                     channel.id,
@@ -369,7 +383,6 @@ impl<T: Transport> DxlPlant<T> {
                 ),
             );
         }
-        Ok(())
     }
 }
 
@@ -407,11 +420,13 @@ impl<T: Transport> Plant for DxlPlant<T> {
         Ok(())
     }
 
-    /// Poll the servos round robin until plant time `until_s`: a READ is started only when the
-    /// measured time of one ([`DxlPlant`]'s running mean) still fits before `until_s`, and a
-    /// servo that just timed out is left out for a pause that doubles while it stays silent
-    /// (20 ms to 250 ms): each timeout costs the tick a full reply window, so polling a silent
-    /// servo every round would overrun tick after tick.
+    /// Poll the servos round robin until plant time `until_s`. The first READ of a call needs
+    /// only the wire time to fit before `until_s` (so polling never stops, however slow the
+    /// adapter); each further one needs the measured time of one ([`DxlPlant`]'s running
+    /// mean). A servo that timed out while walking is left out for a pause that doubles while
+    /// it stays silent (20 ms to 250 ms): each timeout costs the tick a full reply window, so
+    /// polling a silent servo every round would overrun tick after tick. Every servo's silence
+    /// is checked against `max_silence` before returning.
     fn receive(&mut self, until_s: f64, telemetry: &mut Telemetry) -> Result<(), DxlPlantError> {
         let n = self.map.channels().len();
         let wire_s = self.read_time().as_secs_f64();
@@ -419,6 +434,7 @@ impl<T: Transport> Plant for DxlPlant<T> {
             return Ok(());
         }
         self.clock_s = self.clock_s.max(until_s);
+        let mut polled = false;
         loop {
             let now = self.host_s();
             let remaining = until_s - now;
@@ -428,17 +444,24 @@ impl<T: Transport> Plant for DxlPlant<T> {
                     h.late_ticks += 1;
                     h.worst_overrun_s = h.worst_overrun_s.max(-remaining);
                 }
+                self.check_silence(now);
                 return Ok(());
             }
+            let needed_s = if polled {
+                self.read_s.max(wire_s)
+            } else {
+                wire_s
+            };
             let due = (0..n)
                 .map(|i| (self.next + i) % n)
                 .find(|&k| self.backoff[k].0 <= now);
-            let Some(k) = due.filter(|_| remaining >= self.read_s.max(wire_s)) else {
+            let Some(k) = due.filter(|_| remaining >= needed_s) else {
                 std::thread::sleep(Duration::from_secs_f64(remaining.min(0.005)));
                 continue;
             };
             self.next = (k + 1) % n;
             self.poll_one(k, telemetry)?;
+            polled = true;
         }
     }
 }

@@ -137,6 +137,13 @@ fn plant_backs_off_a_silent_servo_and_keeps_reading_the_others() {
     let health = plant.health();
     let mut t = Telemetry::default();
     plant.receive(0.2, &mut t).unwrap();
+    // The back-off is for a walking robot: the first goals switch it on.
+    plant
+        .send_goals(&JointGoals {
+            time_s: 0.2,
+            positions_rad: vec![[0.0; 3]; 6],
+        })
+        .unwrap();
     em.set_faults(9, ServoFaults::silent());
     // Two seconds of 10 ms ticks.
     for k in 1..=200 {
@@ -155,4 +162,57 @@ fn plant_backs_off_a_silent_servo_and_keeps_reading_the_others() {
     for c in h.channels.iter().filter(|c| c.id != 9) {
         assert!(c.samples >= 20, "servo {} read {} times", c.id, c.samples);
     }
+}
+
+/// An adapter whose every reply comes 16 ms late (an FTDI latency timer left at its default,
+/// with the reply window widened to match): each READ takes longer than a 10 ms tick, yet
+/// every servo keeps being read (one READ a tick) and a servo that then falls silent is
+/// still caught by the silence stop.
+#[test]
+fn plant_keeps_polling_when_every_read_outlasts_the_tick() {
+    let map = RobotDescription::phantomx().servo_map();
+    let (host, servos) = memory_pair();
+    let em = Emulator::spawn(servos, EmulatorConfig::default(), KinematicBackend::new()).unwrap();
+    em.set_all_faults(ServoFaults::late(std::time::Duration::from_millis(16)));
+    let bus = BusConfig {
+        timeout_margin: std::time::Duration::from_millis(30),
+        ..BusConfig::default()
+    };
+    let config = DxlPlantConfig {
+        max_silence: std::time::Duration::from_millis(1500),
+        ..DxlPlantConfig::default()
+    };
+    let mut plant = DxlPlant::new(Bus::new(host, bus), map, config);
+    let health = plant.health();
+    let mut t = Telemetry::default();
+    plant.receive(0.5, &mut t).unwrap();
+    plant
+        .send_goals(&JointGoals {
+            time_s: 0.5,
+            positions_rad: vec![[0.0; 3]; 6],
+        })
+        .unwrap();
+    // A second of 10 ms ticks: at most one 16 ms READ each, about three per servo.
+    for k in 1..=100 {
+        t.clear();
+        plant.receive(0.5 + 0.01 * f64::from(k), &mut t).unwrap();
+    }
+    {
+        let h = health.lock().unwrap();
+        assert!(h.stop_reason.is_none(), "{:?}", h.stop_reason);
+        for c in &h.channels {
+            assert!(c.samples >= 2, "servo {} read {} times", c.id, c.samples);
+        }
+    }
+    em.set_faults(11, ServoFaults::silent());
+    for k in 101..=400 {
+        t.clear();
+        plant.receive(0.5 + 0.01 * f64::from(k), &mut t).unwrap();
+    }
+    let h = health.lock().unwrap();
+    let (_, why) = h
+        .stop_reason
+        .as_ref()
+        .expect("a stop after 1.5 s of silence");
+    assert!(why.contains("servo 11") && why.contains("silent"), "{why}");
 }

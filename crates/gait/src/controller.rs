@@ -212,7 +212,8 @@ impl Controller {
         Ok(first)
     }
 
-    /// The parameters every leg walked (or will walk) in reference cycle `cycle`.
+    /// The parameters every leg walked (or will walk) in reference cycle `cycle`, for the
+    /// cycles not closed yet (the schedule of closed cycles is forgotten as they close).
     pub fn params_of_cycle(&self, cycle: i64) -> GaitParams {
         self.schedule
             .iter()
@@ -325,8 +326,19 @@ impl Controller {
                 });
             }
             self.closed_through = done;
+            self.forget_closed_schedule();
         }
         Ok(out)
+    }
+
+    /// Drop the schedule entries no cycle still to close can need: all but the last one that
+    /// starts at or before the next cycle to close (a long adaptive run would otherwise keep
+    /// one entry per cycle).
+    fn forget_closed_schedule(&mut self) {
+        let next = self.closed_through.saturating_add(1);
+        while self.schedule.len() > 1 && self.schedule[1].0 <= next {
+            self.schedule.pop_front();
+        }
     }
 
     /// Close every reference cycle that has ended by `now_s` (the CPG advanced to it) and is
@@ -349,6 +361,7 @@ impl Controller {
                 });
             }
             self.closed_through = done;
+            self.forget_closed_schedule();
         }
         out
     }

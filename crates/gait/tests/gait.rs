@@ -301,8 +301,9 @@ fn servo_ids_errors_name_the_field() {
 /// 1024/300°`, sign −1 on the right side and +1 on the left, offset 0° (coxa), +14° (femur),
 /// −48° (tibia), with its own joint conventions (femur θ = 90° minus the femur's angle from
 /// the downward vertical, so positive is down; tibia θ = 90° minus the knee's interior angle;
-/// both from the law of cosines in the leg plane). The neutral
-/// stance must come out as the same registers through our description and through that one.
+/// both from the law of cosines in the leg plane; coxa θ = `atan2(x forward, y outward)`).
+/// The neutral stance, a coxa swung forward and a femur raised must come out as the same
+/// registers through our description and through that one.
 #[test]
 fn phantomx_neutral_stance_registers_match_the_public_configuration() {
     let robot = RobotDescription::phantomx();
@@ -335,6 +336,23 @@ fn phantomx_neutral_stance_registers_match_the_public_configuration() {
             "{} {}: ours {ours}, the public configuration's {want:.1}",
             leg.name,
             ["coxa", "femur", "tibia"][j]
+        );
+    }
+    // The coxa sits at 512 in the neutral stance whatever its sign, so its sign is held by a
+    // swing: their coxa angle is `atan2(x forward, y outward)` with y mirrored on the right,
+    // so a foot swung forward is positive on both sides; ours is counter-clockwise from
+    // above, so forward is negative on the left and positive on the right.
+    for leg in 0..robot.legs.len() {
+        let ch = map.of_joint(leg, 0).unwrap();
+        let right = robot.legs[leg].name.starts_with('R');
+        let forward_ours = if right { 0.1 } else { -0.1 };
+        let sign = if right { -1.0 } else { 1.0 };
+        let ours = f64::from(map.angle_to_units(ch, q[0] + forward_ours));
+        let want = 512.0 + sign * (theirs[0] + 0.1 - offsets[0]) / per_unit;
+        assert!(
+            (ours - want).abs() <= 1.0,
+            "{} coxa swung forward: ours {ours}, the public configuration's {want:.1}",
+            robot.legs[leg].name
         );
     }
     // A femur raised in our convention (up positive) is raised in theirs (down positive),

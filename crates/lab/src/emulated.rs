@@ -47,7 +47,8 @@
 //! with full torque, as if the robot had been set up already; the robot stands. The
 //! emulator's control tables, however, start as a factory AX-12A's (Goal Position 512, Torque
 //! Enable 0), and the first write to any of a servo's goal registers hands the backend the
-//! whole table: enabling torque alone sends the joint to the register centre (angle 0), and
+//! whole table: enabling torque alone sends the joint to the register centre (the joint angle
+//! of its horn offset: coxa 0°, femur −14°, knee +48° on the PhantomX), and
 //! writing goals with Torque Enable still 0 leaves it limp. A host should write the goal
 //! positions it wants and enable torque, as it would on a robot.
 

@@ -39,7 +39,9 @@ pub const CLOSE_MARGIN_TURNS: f64 = 0.1;
 
 /// Something that watches a trial tick by tick (a recorder, a live view, a CSV writer).
 pub trait TrialObserver {
-    /// A control tick ended at plant time `now_s`: the goals sent next and what arrived.
+    /// A control tick ended at plant time `now_s`, with what arrived in it and the goals: in
+    /// the walking loop those sent at the start of the next tick; for a tick run on its own
+    /// ([`Trial::tick_for`]: reading the pose, a ramp, the settle) those sent at its start.
     fn tick(&mut self, now_s: f64, goals: &JointGoals, telemetry: &Telemetry) {
         let _ = (now_s, goals, telemetry);
     }
@@ -540,7 +542,14 @@ impl<'a, P: Plant> Trial<'a, P> {
                     None => Ok(ticks),
                 }
             }
-            Err(e) => Err(failure.unwrap_or_else(|| drive_error(e))),
+            Err(e) => {
+                // The plant failed sending or receiving: the goals of that tick were (perhaps
+                // partly) written, so a stop ramps from them.
+                if let Some(sent) = upcoming {
+                    self.last_sent = Some(sent);
+                }
+                Err(failure.unwrap_or_else(|| drive_error(e)))
+            }
         }
     }
 

@@ -8,7 +8,8 @@
 //! and c_T that `characterise`, `optimum` and `adapt` read for the same gait, seed and cycle.
 //! The summary's current, speed and c_T are means over the window of whole cycles from
 //! [`MEASURE_FIRST_CYCLE`] (cycle 0 starts from standing, cycle 1 carries its transient) to
-//! the last complete cycle, the window `characterise` measures: a walk of 8 cycles reads the
+//! the last complete cycle, the window `characterise` measures: a walk of 8 cycles and the
+//! close margin (0.1 of a cycle more, so the last cycle's closing pose has arrived) reads the
 //! c_T of a characterisation trial of 6 cycles at the same gait and seed, bit for bit.
 //! Distance, heading and the feet are over the whole walk, from ground truth.
 

@@ -86,6 +86,42 @@ fn replay_of_recorded_adapt_is_bit_identical_and_damage_keeps_the_prefix() {
     assert_eq!(&full.cycles[..log.cycles.len()], &log.cycles[..]);
     assert!(replay(&cut).is_err());
 
+    // One digit changed inside a message half way through: the message still parses, but its
+    // chunk's CRC fails, and nothing of that chunk is handed out as intact.
+    let mut flipped = bytes.clone();
+    let key = b"\"position_rad\":";
+    let value = (bytes.len() / 2..bytes.len())
+        .find(|&i| flipped[i..].starts_with(key))
+        .expect("a servo sample in the second half")
+        + key.len();
+    // The value's last digit.
+    let at = (value..flipped.len())
+        .find(|&i| matches!(flipped[i], b',' | b'}'))
+        .unwrap()
+        - 1;
+    assert!(flipped[at].is_ascii_digit());
+    flipped[at] = if flipped[at] == b'9' {
+        b'8'
+    } else {
+        flipped[at] + 1
+    };
+    let damaged = temp_path("flipped.mcap");
+    std::fs::write(&damaged, &flipped).unwrap();
+    let (log, err) = read_log(&damaged);
+    match err {
+        Some(ReplayError::Damaged { source, .. }) => assert!(
+            matches!(source, mcap::McapError::BadChunkCrc { .. }),
+            "{source}"
+        ),
+        other => panic!("expected Damaged, got {other:?}"),
+    }
+    assert!(log.ticks.len() < full.ticks.len());
+    assert!(
+        full.ticks[..log.ticks.len()] == log.ticks[..],
+        "a tick of the damaged chunk was handed out as intact"
+    );
+    assert!(full.cycles[..log.cycles.len()] == log.cycles[..]);
+
     // Not an MCAP file at all.
     let junk = temp_path("junk.mcap");
     std::fs::write(&junk, b"time,leg,joint\n1,2,3\n").unwrap();

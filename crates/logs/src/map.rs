@@ -64,8 +64,8 @@
 //! `"mN·m"` (also `"mNm"`), `"ax12"` (AX-12A Present Load register 0–2047, bit 10 =
 //! clockwise, 1/1023 of 1.5 N·m). For a current-estimated torque in amperes give
 //! `unit = "N·m"` and the torque constant as `scale` (N·m/A). Position units: `"rad"`,
-//! `"mrad"`, `"deg"`, `"ax12"` (AX-12A position register 0–1023 over 300°, from the centre
-//! 512). Only loads of joints with a role other than `ignore` are binned; only the reference
+//! `"mrad"`, `"deg"`, `"ax12"` (AX-12A position register 0–1023, `(u − 512) · 300°/1024`:
+//! the unit the servo's manual and the rest of terrastride use). Only loads of joints with a role other than `ignore` are binned; only the reference
 //! joint's reference signal is used for phase; positions and goals of other joints are
 //! checked against the header and parsed, then not used.
 

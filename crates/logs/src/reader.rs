@@ -293,8 +293,9 @@ impl<R: Read> Read for LineCap<R> {
         let n = self.inner.read(buf)?;
         let chunk = &buf[..n];
         // Reads are far shorter than the cap, so a line over it spans reads: counting the
-        // bytes since the last newline is enough.
-        match chunk.iter().rposition(|&b| b == b'\n') {
+        // bytes since the last line end is enough. A lone CR ends a line too, as it does for
+        // the CSV reader.
+        match chunk.iter().rposition(|&b| b == b'\n' || b == b'\r') {
             Some(last) => {
                 self.line += chunk.iter().filter(|&&b| b == b'\n').count() as u64;
                 self.run = n - last - 1;
@@ -338,7 +339,7 @@ impl<R: Read> CsvLog<R> {
         };
         let got = loop {
             let got = rdr.read_byte_record(&mut head).map_err(|e| LogError {
-                at: at(line_of_error(&e), None),
+                at: at(line_of_error(&e, &rdr), None),
                 kind: LogErrorKind::Io(ReadFailure(Arc::new(e))),
             })?;
             if !(got && (is_comment(&head) || is_blank(&head))) {
@@ -486,7 +487,7 @@ impl<R: Read> CsvLog<R> {
                 .rdr
                 .read_byte_record(&mut self.record)
                 .map_err(|e| LogError {
-                    at: self.loc(line_of_error(&e), None),
+                    at: self.loc(line_of_error(&e, &self.rdr), None),
                     kind: LogErrorKind::Io(ReadFailure(Arc::new(e))),
                 })?;
             if !got {
@@ -735,6 +736,8 @@ fn is_blank(r: &csv::ByteRecord) -> bool {
     r.len() == 1 && r[0].is_empty()
 }
 
-fn line_of_error(e: &csv::Error) -> u64 {
-    e.position().map_or(0, |p| p.line())
+/// The line an error of the CSV reader is on: its own position, or (an I/O error, such as a
+/// line over [`MAX_LINE_BYTES`]) the line the reader had reached.
+fn line_of_error<R: Read>(e: &csv::Error, rdr: &csv::Reader<R>) -> u64 {
+    e.position().map_or(rdr.position().line(), |p| p.line())
 }

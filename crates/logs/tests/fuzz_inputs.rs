@@ -94,5 +94,15 @@ fn a_line_longer_than_the_cap_is_an_error_not_a_buffer() {
     let e = replay_csv(bytes.as_slice(), "long.csv", &map, |_| {}).unwrap_err();
     let report = terrastride_gait::error::chain(&e);
     assert!(report.contains("longer than 1048576 bytes"), "{report}");
-    assert!(report.starts_with("long.csv"), "{report}");
+    assert!(report.starts_with("long.csv:2"), "{report}");
+
+    // A file whose lines end in a lone CR is read line by line, not refused as one line.
+    let mut cr = b"time_s,joint,kind,value\r".to_vec();
+    for k in 0..60_000 {
+        cr.extend_from_slice(format!("{}.0,LF_coxa,load,0.1\r", k).as_bytes());
+    }
+    assert!(cr.len() > terrastride_logs::reader::MAX_LINE_BYTES);
+    if let Err(e) = replay_csv(cr.as_slice(), "cr.csv", &map, |_| {}) {
+        panic!("{}", terrastride_gait::error::chain(&e));
+    }
 }

@@ -1,6 +1,6 @@
 //! [`read_log`]: a terrastride MCAP log back into its ticks, cycle records and sweep trials.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -177,10 +177,13 @@ pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
     // Streamed: the reader holds one chunk at a time, whatever the file's size.
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
-            .with_validate_chunk_crcs(true)
+            // A chunk's CRC is checked before any of its records is handed out, so a damaged
+            // chunk yields nothing rather than records that merely happen to parse.
+            .with_prevalidate_chunk_crcs(true)
             .with_record_length_limit(MAX_RECORD_BYTES),
     );
     let mut topics: HashMap<u16, String> = HashMap::new();
+    let mut schemas: HashSet<u16> = HashSet::new();
     fn parse<T: serde::de::DeserializeOwned>(
         path: &Path,
         index: usize,
@@ -211,12 +214,30 @@ pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
                 return (log, Some(d));
             }
         };
-        let (channel_id, data) = match mcap::parse_record(opcode, data) {
-            Ok(Record::Channel(c)) => {
-                topics.insert(c.id, c.topic);
+        let (channel_id, sequence, data) = match mcap::parse_record(opcode, data) {
+            Ok(Record::Schema { header, .. }) => {
+                schemas.insert(header.id);
                 continue;
             }
-            Ok(Record::Message { header, data }) => (header.channel_id, data),
+            Ok(Record::Channel(c)) => {
+                // Channel records repeat (in the data and in the summary); they must agree,
+                // and name a schema already seen.
+                let conflict = topics.get(&c.id).is_some_and(|t| *t != c.topic);
+                let error = if conflict {
+                    Some(mcap::McapError::ConflictingChannels(c.topic))
+                } else if c.schema_id != 0 && !schemas.contains(&c.schema_id) {
+                    Some(mcap::McapError::UnknownSchema(c.topic, c.schema_id))
+                } else {
+                    topics.insert(c.id, c.topic);
+                    None
+                };
+                if let Some(e) = error {
+                    let d = damaged(&log, e);
+                    return (log, Some(d));
+                }
+                continue;
+            }
+            Ok(Record::Message { header, data }) => (header.channel_id, header.sequence, data),
             Ok(_) => continue,
             Err(e) => {
                 let d = damaged(&log, e);
@@ -224,10 +245,7 @@ pub fn read_log(path: &Path) -> (TrialLog, Option<ReplayError>) {
             }
         };
         let Some(topic) = topics.get(&channel_id) else {
-            let d = damaged(
-                &log,
-                mcap::McapError::UnknownChannel(index as u32, channel_id),
-            );
+            let d = damaged(&log, mcap::McapError::UnknownChannel(sequence, channel_id));
             return (log, Some(d));
         };
         let topic = topic.as_str();
