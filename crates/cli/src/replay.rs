@@ -8,7 +8,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use terrastride_logs::map::RobotMap;
+use terrastride_core::phase::SweepDirection;
+use terrastride_logs::map::{RobotMap, Signal};
+use terrastride_logs::overrides::{MapOverrides, MapSource};
 use terrastride_logs::replay::{ReplaySummary, replay_csv};
 use terrastride_logs::report;
 
@@ -29,14 +31,127 @@ pub struct ReplayArgs {
     /// (phase_plot.svg, phase_plot.png) into this directory.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// CSV: the gait-phase reference instead of the map's: a joint, optionally with its
+    /// signal (`FL_hip`, `FL_hip:goal`, `FL_hip:position`).
+    #[arg(long, value_name = "JOINT[:SIGNAL]", value_parser = parse_reference)]
+    pub reference: Option<(String, Option<Signal>)>,
+    /// CSV: whether the reference's forward (swing) sweep increases or decreases its angle.
+    #[arg(long, value_name = "DIRECTION", value_parser = parse_forward)]
+    pub forward: Option<SweepDirection>,
+    /// CSV: the shortest and longest plausible gait period, seconds (`0.2:2`).
+    #[arg(long, value_name = "MIN_S:MAX_S", value_parser = parse_period)]
+    pub period: Option<(f64, f64)>,
+    /// CSV: a leg's phase offset in the gait, degrees (`FR=180`); repeat for more legs.
+    #[arg(long = "offset", value_name = "LEG=DEG", value_parser = parse_offset)]
+    pub offsets: Vec<(String, f64)>,
+    /// CSV: where the foot lifts off and touches down, degrees of the leg's phase, for every
+    /// leg (`-90:54`) or one (`FR=-90:54`); repeat for more legs. See docs/logs.md.
+    #[arg(long = "sections", value_name = "[LEG=]LIFT_OFF:TOUCHDOWN", value_parser = parse_sections,
+          allow_hyphen_values = true)]
+    pub sections: Vec<(Option<String>, f64, f64)>,
+    /// CSV: find each leg's lift-off and touchdown from its stance signal (a contact column,
+    /// else its femur-role load) in a first pass over the log, print them, and characterise
+    /// with them.
+    #[arg(long)]
+    pub detect_stance: bool,
+    /// CSV: write the map in use (with the changes above and any stance found) to this new
+    /// TOML file, to give as --map next time.
+    #[arg(long, value_name = "PATH")]
+    pub write_map: Option<PathBuf>,
 }
 
-fn load_map(arg: &str) -> anyhow::Result<RobotMap> {
+impl ReplayArgs {
+    fn overrides(&self) -> MapOverrides {
+        MapOverrides {
+            reference: self.reference.clone(),
+            forward: self.forward,
+            period_s: self.period,
+            offsets_deg: self.offsets.clone(),
+            sections_deg: self.sections.clone(),
+        }
+    }
+
+    fn csv_only_options(&self) -> Option<&'static str> {
+        [
+            (self.reference.is_some(), "--reference"),
+            (self.forward.is_some(), "--forward"),
+            (self.period.is_some(), "--period"),
+            (!self.offsets.is_empty(), "--offset"),
+            (!self.sections.is_empty(), "--sections"),
+            (self.detect_stance, "--detect-stance"),
+            (self.write_map.is_some(), "--write-map"),
+        ]
+        .into_iter()
+        .find_map(|(given, name)| given.then_some(name))
+    }
+}
+
+fn parse_f64(s: &str, what: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{what} {s:?} is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("{what} {s:?} is not finite"))
+    }
+}
+
+fn parse_reference(s: &str) -> Result<(String, Option<Signal>), String> {
+    match s.split_once(':') {
+        None => Ok((s.to_string(), None)),
+        Some((j, "goal")) => Ok((j.to_string(), Some(Signal::Goal))),
+        Some((j, "position")) => Ok((j.to_string(), Some(Signal::Position))),
+        Some((_, sig)) => Err(format!(
+            "reference signal {sig:?}: the reference is a position wave, \"goal\" or \"position\""
+        )),
+    }
+}
+
+fn parse_forward(s: &str) -> Result<SweepDirection, String> {
+    match s {
+        "increasing" => Ok(SweepDirection::Increasing),
+        "decreasing" => Ok(SweepDirection::Decreasing),
+        _ => Err(format!("{s:?}: \"increasing\" or \"decreasing\"")),
+    }
+}
+
+fn parse_period(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: give MIN_S:MAX_S, e.g. 0.2:2"))?;
+    let (lo, hi) = (parse_f64(a, "MIN_S")?, parse_f64(b, "MAX_S")?);
+    if !(lo > 0.0 && hi > lo) {
+        return Err(format!("{s:?}: need 0 < MIN_S < MAX_S (seconds)"));
+    }
+    Ok((lo, hi))
+}
+
+fn parse_offset(s: &str) -> Result<(String, f64), String> {
+    let (leg, deg) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: give LEG=DEG, e.g. FR=180"))?;
+    Ok((leg.to_string(), parse_f64(deg, "offset")?))
+}
+
+fn parse_sections(s: &str) -> Result<(Option<String>, f64, f64), String> {
+    let (leg, rest) = match s.split_once('=') {
+        Some((leg, rest)) => (Some(leg.to_string()), rest),
+        None => (None, s),
+    };
+    let (a, b) = rest
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: give [LEG=]LIFT_OFF:TOUCHDOWN in degrees, e.g. -90:54"))?;
+    Ok((leg, parse_f64(a, "lift-off")?, parse_f64(b, "touchdown")?))
+}
+
+fn map_source(arg: &str) -> anyhow::Result<MapSource> {
     if let Some(name) = arg.strip_prefix("builtin:") {
-        return RobotMap::builtin(name)
+        return MapSource::builtin(name)
             .with_context(|| format!("no built-in map {name:?} (phantomx, quadruped)"));
     }
-    Ok(RobotMap::from_file(Path::new(arg))?)
+    Ok(MapSource::file(Path::new(arg))?)
 }
 
 /// Run the subcommand.
@@ -48,7 +163,14 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .map(str::to_ascii_lowercase);
     match ext.as_deref() {
         Some("csv") => run_csv(args),
-        Some("mcap") => crate::experiments::replay_mcap(&args.file, args.json),
+        Some("mcap") => {
+            if let Some(opt) = args.csv_only_options() {
+                bail!(
+                    "{opt} changes a robot map, which only CSV logs use; an MCAP log carries its own robot"
+                );
+            }
+            crate::experiments::replay_mcap(&args.file, args.json)
+        }
         _ => bail!(
             "{}: unknown log type; replay reads .mcap (from `adapt --record`, `characterise --record`) and .csv (with --map)",
             args.file.display()
@@ -70,10 +192,88 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
             args.file.display()
         );
     };
-    let map = load_map(map)?;
+    let source = map_source(map)?;
+    let mut overrides = args.overrides();
+    let mut map = source.resolve(&overrides)?;
     let file_name = args.file.display().to_string();
-    let input = File::open(&args.file).with_context(|| format!("cannot open {file_name}"))?;
-    let input = std::io::BufReader::with_capacity(1 << 16, input);
+    let open = || -> anyhow::Result<_> {
+        let input = File::open(&args.file).with_context(|| format!("cannot open {file_name}"))?;
+        Ok(std::io::BufReader::with_capacity(1 << 16, input))
+    };
+    if let Some(path) = &args.write_map {
+        if path.exists() {
+            bail!(
+                "--write-map {}: the file exists; give a new name",
+                path.display()
+            );
+        }
+    }
+    if args.detect_stance {
+        // First pass: the stance profiles only (they depend on the phase and the offsets, not
+        // on the sections).
+        let found = replay_csv(open()?, &file_name, &map, |_| {})
+            .map_err(anyhow::Error::from)
+            .and_then(|(summary, _)| {
+                nothing_usable(&file_name, &map, &summary).map(|()| summary.stance)
+            });
+        let found = match found {
+            Ok(f) => f,
+            Err(e) => {
+                if args.json {
+                    print_json_error(&file_name, &e);
+                }
+                return Err(e);
+            }
+        };
+        let missing: Vec<&str> = map
+            .legs
+            .iter()
+            .zip(&found)
+            .filter(|(_, e)| e.is_none())
+            .map(|(l, _)| l.name.as_str())
+            .collect();
+        if !missing.is_empty() {
+            let e = anyhow::anyhow!(
+                "{file_name}: --detect-stance: no stance found for leg(s) {}: a leg needs a \
+                 `contact` signal or a femur-role load, seen over at least three quarters of \
+                 its phase, whose mean differs between swing and stance",
+                missing.join(", ")
+            );
+            if args.json {
+                print_json_error(&file_name, &e);
+            }
+            return Err(e);
+        }
+        for e in found.iter().flatten() {
+            overrides
+                .sections_deg
+                .push((Some(e.leg.clone()), e.lift_off_deg, e.touchdown_deg));
+        }
+        map = source.resolve(&overrides)?;
+    }
+    if let Some(path) = &args.write_map {
+        let text = source.edited_toml(&overrides)?;
+        let header = format!(
+            "# Robot map written by `terrastride replay --write-map` from {}{}.\n",
+            source.origin,
+            if args.detect_stance {
+                format!(", with the sections found in {file_name}")
+            } else {
+                String::new()
+            }
+        );
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .and_then(|mut f| f.write_all(format!("{header}{text}").as_bytes()))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        if !args.json {
+            println!("wrote map {}", path.display());
+        }
+    }
+    let map = map;
+    let input = open()?;
     let mut files = match &args.out {
         Some(dir) => {
             std::fs::create_dir_all(dir)
@@ -122,7 +322,9 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     // a result.
     let checked = replayed
         .map_err(anyhow::Error::from)
-        .and_then(|(summary, plot)| nothing_usable(&file_name, &summary).map(|()| (summary, plot)));
+        .and_then(|(summary, plot)| {
+            nothing_usable(&file_name, &map, &summary).map(|()| (summary, plot))
+        });
     let (summary, plot) = match checked {
         Ok(r) => r,
         Err(e) => {
@@ -169,9 +371,16 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A JSON document holding only the error, for a failure before any cycle was written.
+fn print_json_error(file: &str, e: &anyhow::Error) {
+    let doc =
+        serde_json::json!({ "file": file, "cycles": [], "error": { "message": format!("{e:#}") } });
+    println!("{doc}");
+}
+
 /// An error when the replay found no load sample to use or no gait cycle, naming the likely
 /// cause, rather than a report of zero cycles.
-fn nothing_usable(file: &str, s: &ReplaySummary) -> anyhow::Result<()> {
+fn nothing_usable(file: &str, map: &RobotMap, s: &ReplaySummary) -> anyhow::Result<()> {
     if s.valid_load_samples == 0 {
         bail!(
             "{file}: no usable load sample in {} rows (every load cell empty or not a number, \
@@ -180,10 +389,55 @@ fn nothing_usable(file: &str, s: &ReplaySummary) -> anyhow::Result<()> {
         );
     }
     if s.cycles.is_empty() {
+        let p = &s.phase;
+        let rc = &map.reference.phase;
+        let reference = &map.joints[map.reference.joint].name;
+        let signal = map.reference.signal.name();
+        let cause = if s.reference_samples < 8 {
+            format!(
+                "only {} samples of the reference ({reference} {signal}): check --reference and \
+                 that the map's column for it is the right one",
+                s.reference_samples
+            )
+        } else if p.rejected_period_bounds > 0 && p.rejected_period_bounds * 2 >= p.cycles_rejected
+        {
+            let seen = p.rejected_period_range_s.map_or(String::new(), |(lo, hi)| {
+                format!(" the wave's cycles took {lo:.3}–{hi:.3} s;")
+            });
+            format!(
+                "{} of {} candidate cycles fell outside the period bounds {:.3}–{:.3} s;{seen} \
+                 check the time column's unit (now {:?}) and the bounds (--period MIN_S:MAX_S)",
+                p.rejected_period_bounds,
+                p.cycles_rejected,
+                rc.min_period_s,
+                rc.max_period_s,
+                map.time_unit
+            )
+        } else if p.rejected_asymmetric + p.rejected_no_sweep > 0 {
+            format!(
+                "{} candidate cycles had a lopsided or missing forward sweep: check the reference's \
+                 direction (--forward increasing|decreasing, now {}) and forward_fraction",
+                p.rejected_asymmetric + p.rejected_no_sweep,
+                match rc.forward {
+                    SweepDirection::Increasing => "increasing",
+                    SweepDirection::Decreasing => "decreasing",
+                }
+            )
+        } else if p.turning_points < 3 {
+            format!(
+                "the reference ({reference} {signal}) has {} turning points in {} samples: is it \
+                 the joint that swings fore and aft?",
+                p.turning_points, s.reference_samples
+            )
+        } else {
+            format!(
+                "{} candidate cycles rejected ({} for a period jump): check the reference joint \
+                 and its signal",
+                p.cycles_rejected, p.rejected_period_jump
+            )
+        };
         bail!(
-            "{file}: {} load samples but no gait cycle: the reference signal never completed a \
-             cycle within the map's period bounds (check the time column's unit, the reference \
-             joint and signal, its forward direction, and [phase] period bounds)",
+            "{file}: {} load samples but no gait cycle from the reference: {cause}",
             s.valid_load_samples
         );
     }

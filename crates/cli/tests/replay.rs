@@ -131,3 +131,173 @@ fn cli_replay_errors_name_the_place_and_the_extension() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no built-in map"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A trot at 3.3 Hz whose feet lift off a quarter cycle before the hip's turning point, with
+/// contact flags, and the quadruped map with a foot-contact joint per leg.
+fn trot_with_contacts(dir: &std::path::Path) -> (PathBuf, PathBuf) {
+    use terrastride_logs::synth::{LEGS, SynthConfig, SynthLog};
+    let cfg = SynthConfig {
+        duration_s: 20.0,
+        rate_hz: 400.0,
+        period_s: 1.0 / 3.3,
+        amplitude_rad: 0.25,
+        load_noise_nm: 0.1,
+        servo_rate_hz: Some(50.0),
+        lift_off_turns: -0.25,
+        stance_share: 0.6,
+        contact_columns: true,
+        ..SynthConfig::default()
+    };
+    let mut csv = String::new();
+    std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut csv).unwrap();
+    let log = dir.join("trot.csv");
+    std::fs::write(&log, csv).unwrap();
+    let mut map = terrastride_logs::map::QUADRUPED_MAP_TOML.to_string();
+    for (leg, _) in LEGS {
+        map += &format!(
+            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\" }}\n"
+        );
+    }
+    let map_path = dir.join("map.toml");
+    std::fs::write(&map_path, map).unwrap();
+    (log, map_path)
+}
+
+fn json_of(o: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not JSON ({e}): {}",
+            String::from_utf8_lossy(&o.stdout)
+        )
+    })
+}
+
+#[test]
+fn detect_stance_finds_the_sections_and_the_written_map_replays_to_the_same_cycles() {
+    let dir = tmp("stance");
+    let (log, map) = trot_with_contacts(&dir);
+    let written = dir.join("found.toml");
+    let _ = std::fs::remove_file(&written);
+    let (log_s, map_s, written_s) = (
+        log.to_str().unwrap(),
+        map.to_str().unwrap(),
+        written.to_str().unwrap(),
+    );
+    let o = terrastride(&[
+        "replay",
+        log_s,
+        "--map",
+        map_s,
+        "--detect-stance",
+        "--write-map",
+        written_s,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let found = json_of(&o);
+    let err = |a: f64, b: f64| {
+        let d = (a - b).rem_euclid(360.0);
+        d.min(360.0 - d)
+    };
+    for s in found["summary"]["sections"].as_array().unwrap() {
+        let (lift, touch) = (
+            s["lift_off_deg"].as_f64().unwrap(),
+            s["touchdown_deg"].as_f64().unwrap(),
+        );
+        // Truth: lift-off −90° = 270°, touchdown 270° + 40 % of 360° = 54°.
+        assert!(err(lift, 270.0) < 10.0 && err(touch, 54.0) < 10.0, "{s}");
+    }
+    // The written map gives the same cycles without --detect-stance.
+    let again = terrastride(&["replay", log_s, "--map", written_s, "--json"]);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(json_of(&again)["cycles"], found["cycles"]);
+    // --write-map never overwrites.
+    let o = terrastride(&["replay", log_s, "--map", map_s, "--write-map", written_s]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("the file exists"));
+    // --sections on the command line is the same as the map's.
+    let s0 = &found["summary"]["sections"][0];
+    let arg = format!(
+        "{}:{}",
+        s0["lift_off_deg"].as_f64().unwrap(),
+        s0["touchdown_deg"].as_f64().unwrap()
+    );
+    let by_arg = terrastride(&[
+        "replay",
+        log_s,
+        "--map",
+        map_s,
+        "--json",
+        &format!("--sections={arg}"),
+    ]);
+    assert!(
+        by_arg.status.success(),
+        "{}",
+        String::from_utf8_lossy(&by_arg.stderr)
+    );
+    let c = &json_of(&by_arg)["cycles"];
+    // FL's and RR's sections are the same as in the found map; the others differ by the
+    // estimate's spread only, so compare FL.
+    assert_eq!(
+        c[10]["characteristics"]["legs"][0],
+        found["cycles"][10]["characteristics"]["legs"][0]
+    );
+}
+
+#[test]
+fn overrides_that_leave_no_cycle_or_name_nothing_are_errors_and_json_stays_valid() {
+    let dir = tmp("overrides");
+    let (log, map) = trot_with_contacts(&dir);
+    let (log_s, map_s) = (log.to_str().unwrap(), map.to_str().unwrap());
+    // Period bounds that exclude the 0.30 s gait: an error naming the bounds and the wave's
+    // own periods, exit 1, and stdout is one JSON document with an error object.
+    let o = terrastride(&[
+        "replay", log_s, "--map", map_s, "--period", "0.5:2", "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let doc = json_of(&o);
+    let msg = doc["error"]["message"].as_str().unwrap();
+    assert!(
+        msg.contains("0.500–2.000 s") && msg.contains("0.30"),
+        "{msg}"
+    );
+    assert!(doc.get("summary").is_none());
+    // An unknown leg is named with the legs there are.
+    let o = terrastride(&["replay", log_s, "--map", map_s, "--offset", "XX=10"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("no leg named \"XX\"") && e.contains("FL, FR, RL, RR"),
+        "{e}"
+    );
+    // The reference must be a position wave.
+    let o = terrastride(&[
+        "replay",
+        log_s,
+        "--map",
+        map_s,
+        "--reference",
+        "FL_hip:load",
+    ]);
+    assert!(!o.status.success());
+    // An offset changes the result (the override is applied, not just parsed).
+    let base = json_of(&terrastride(&["replay", log_s, "--map", map_s, "--json"]));
+    let moved = json_of(&terrastride(&[
+        "replay", log_s, "--map", map_s, "--json", "--offset", "FR=90",
+    ]));
+    assert_ne!(
+        base["cycles"][10]["characteristics"]["legs"][1],
+        moved["cycles"][10]["characteristics"]["legs"][1]
+    );
+    assert_eq!(
+        base["cycles"][10]["characteristics"]["legs"][0],
+        moved["cycles"][10]["characteristics"]["legs"][0]
+    );
+    // MCAP logs carry their own robot: map changes are refused.
+    let o = terrastride(&["replay", "x.mcap", "--offset", "FR=90"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("only CSV logs"));
+}

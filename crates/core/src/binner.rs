@@ -1,7 +1,9 @@
 //! Phase binning and per-cycle characteristics (paper §3.1–3.2).
 //!
 //! [`PhaseBinner`] sorts servo samples by leg, joint role and section of the leg's own gait
-//! phase ([`Section`]: lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°, 360°)`), keeps a
+//! phase ([`Section`]: in the paper lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°,
+//! 360°)`; for another robot or gait wherever its [`LegSections`] put lift-off and
+//! touchdown, [`BinnerConfig::leg_sections`]), keeps a
 //! running count, mean and variance of `|load|` (Welford) in each bin without allocating per
 //! sample, and at the close of every gait cycle turns them into the paper's characteristics,
 //! per leg and for the robot:
@@ -35,7 +37,9 @@
 //! `[0°, 360°)` ([`GaitPhase::leg_phase`]), and it is binned into that *leg* cycle. Leg cycle
 //! `k` has ended by the end of reference cycle `k`, so closing reference cycle `k` emits every
 //! leg's cycle `k` (for a leg at 180° its lift and lower happened in the second half of
-//! reference cycle `k − 1`). Up to four leg cycles are open at a time.
+//! reference cycle `k − 1`). Up to four leg cycles are open at a time. With sections other
+//! than the paper's, a leg cycle runs from the leg's lift-off to its next lift-off: its phase
+//! is the reference phase plus `(offset − lift_off) mod 360`, so the same holds.
 //!
 //! Two ways to feed it:
 //!
@@ -108,7 +112,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::characteristics::{Characteristic, PerCharacteristic};
 use crate::math::Float;
-use crate::phase::{ClosedCycle, GaitPhase, Section};
+use crate::phase::{ClosedCycle, GaitPhase, LegSections, Section, SectionsError};
 use crate::telemetry::{JointRole, ServoSample};
 
 /// Leg cycles open at a time.
@@ -247,6 +251,20 @@ pub struct BinnerConfig {
     /// Capacity of the ring that holds samples until their recovered cycle closes (default
     /// 4096: over 7 s of 18 servos at 30 Hz).
     pub ring_capacity: usize,
+    /// Where each leg's foot lifts off and touches down in its own phase, in leg order
+    /// (empty, the default: the paper's [`LegSections::PAPER`] for every leg). A leg cycle
+    /// runs from lift-off to lift-off, so that one step's lift, lower and support always fall
+    /// in the same cycle's report.
+    #[serde(default)]
+    pub leg_sections: Vec<LegSections>,
+    /// Rate-aware minimum (default off): a section needs `min(min_samples_per_section,
+    /// ⌊½ · n · share⌋)` samples, where `n` is the joint's samples in that leg cycle (all
+    /// three sections) and `share` the section's share of the cycle — so a fast gait logged
+    /// slowly still gives a value from the samples there are, with the wider interval of its
+    /// few samples, where a fixed minimum would leave almost every cycle without one. A
+    /// characteristic always needs two samples in all for its interval.
+    #[serde(default)]
+    pub rate_aware: bool,
 }
 
 impl BinnerConfig {
@@ -258,6 +276,8 @@ impl BinnerConfig {
             max_abs_load_nm: 100.0,
             slippage_floor_nm: 1e-3,
             ring_capacity: 4096,
+            leg_sections: Vec::new(),
+            rate_aware: false,
         }
     }
 }
@@ -278,6 +298,23 @@ pub enum BinnerError {
         leg: usize,
         /// The offset given.
         offset_deg: f64,
+    },
+    /// A leg's sections are not usable, or there are not as many as legs.
+    #[error("leg {leg}: sections: {source}")]
+    Sections {
+        /// The leg.
+        leg: usize,
+        /// Why.
+        #[source]
+        source: SectionsError,
+    },
+    /// `leg_sections` is neither empty nor one per leg.
+    #[error("{given} leg sections for {legs} legs")]
+    SectionsCount {
+        /// Sections given.
+        given: usize,
+        /// Legs.
+        legs: usize,
     },
     /// A bound that must be finite and positive is not.
     #[error("{what} must be finite and > 0, got {value}")]
@@ -404,6 +441,9 @@ pub struct BinnerCounters {
     pub invalid_cycles: u64,
     /// Cycle reports emitted.
     pub cycles_emitted: u64,
+    /// Leg cycles, per characteristic, where its joint had samples but too few in one of
+    /// its sections (or fewer than two in all) for a value.
+    pub too_few_samples: PerCharacteristic<u64>,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -423,6 +463,10 @@ struct Slot {
 pub struct PhaseBinner {
     cfg: BinnerConfig,
     legs: usize,
+    /// Per leg: `(offset − lift_off) mod 360`, the reference-to-step offset, degrees.
+    step_offsets_deg: Vec<f64>,
+    /// Per leg: the swing's length, degrees.
+    swings_deg: Vec<f64>,
     last_time: Vec<f64>,
     slots: Vec<Slot>,
     base: Option<i64>,
@@ -458,6 +502,27 @@ impl PhaseBinner {
             }
         }
         cfg.min_samples_per_section = cfg.min_samples_per_section.max(1);
+        if !cfg.leg_sections.is_empty() && cfg.leg_sections.len() != legs {
+            return Err(BinnerError::SectionsCount {
+                given: cfg.leg_sections.len(),
+                legs,
+            });
+        }
+        let mut step_offsets_deg = Vec::with_capacity(legs);
+        let mut swings_deg = Vec::with_capacity(legs);
+        for leg in 0..legs {
+            let sec = cfg
+                .leg_sections
+                .get(leg)
+                .copied()
+                .unwrap_or(LegSections::PAPER);
+            sec.validate()
+                .map_err(|source| BinnerError::Sections { leg, source })?;
+            let step = GaitPhase::new(0, cfg.leg_offsets_deg[leg] - sec.lift_off_deg)
+                .map_or(0.0, GaitPhase::deg);
+            step_offsets_deg.push(step);
+            swings_deg.push(sec.swing_deg());
+        }
         let slot = Slot {
             cycle: 0,
             used: false,
@@ -465,6 +530,8 @@ impl PhaseBinner {
         };
         Ok(Self {
             legs,
+            step_offsets_deg,
+            swings_deg,
             last_time: vec![f64::NAN; legs * ROLES],
             slots: vec![slot; SLOTS],
             base: None,
@@ -506,9 +573,9 @@ impl PhaseBinner {
         self.counters.pushed += 1;
         let r = self.validate(sample).and_then(|()| {
             let ref_phase = ref_phase.ok_or(Rejection::Unphased)?;
-            let offset = self.cfg.leg_offsets_deg[sample.leg as usize];
-            let leg_phase = ref_phase.leg_phase(offset).ok_or(Rejection::Unphased)?;
-            self.bin(sample, leg_phase, ref_phase.cycle())
+            let offset = self.step_offsets_deg[sample.leg as usize];
+            let step = ref_phase.leg_phase(offset).ok_or(Rejection::Unphased)?;
+            self.bin(sample, step, ref_phase.cycle())
         });
         self.tally(r)
     }
@@ -522,8 +589,12 @@ impl PhaseBinner {
         self.counters.pushed += 1;
         let r = self.validate(sample).and_then(|()| {
             let leg_phase = leg_phase.ok_or(Rejection::Unphased)?;
+            let leg = sample.leg as usize;
+            let step = leg_phase
+                .advanced_by_deg(self.step_offsets_deg[leg] - self.cfg.leg_offsets_deg[leg])
+                .ok_or(Rejection::Unphased)?;
             // The reference cycle is this one or the one before (offsets in [0, 360)).
-            self.bin(sample, leg_phase, leg_phase.cycle().saturating_sub(1))
+            self.bin(sample, step, step.cycle().saturating_sub(1))
         });
         self.tally(r)
     }
@@ -564,7 +635,7 @@ impl PhaseBinner {
             let r = match cycle.phase_of(s.time_s) {
                 None => Err(Rejection::Unphased),
                 Some(ref_phase) => {
-                    let offset = self.cfg.leg_offsets_deg[s.leg as usize];
+                    let offset = self.step_offsets_deg[s.leg as usize];
                     match ref_phase.leg_phase(offset) {
                         Some(lp) => self.bin(s, lp, ref_phase.cycle()),
                         None => Err(Rejection::Unphased),
@@ -614,6 +685,19 @@ impl PhaseBinner {
                 };
                 self.report(c, bins)
             };
+            for (leg, values) in report.legs.iter().enumerate() {
+                let counts = &report.section_counts[leg];
+                for ch in Characteristic::ALL {
+                    let role = match ch {
+                        Characteristic::Sinkage => JointRole::Femur,
+                        _ => JointRole::Coxa,
+                    };
+                    let had = counts[role.index()].iter().any(|&n| n > 0);
+                    if had && values.get(ch).is_none() {
+                        *self.counters.too_few_samples.get_mut(ch) += 1;
+                    }
+                }
+            }
             self.slots[i].used = false;
             out.push(report);
             if c >= last {
@@ -662,15 +746,11 @@ impl PhaseBinner {
         Ok(())
     }
 
-    /// Bin a validated sample into its leg cycle; `ref_floor` is a reference cycle at or before
-    /// the leg cycle, used to (re)start the window.
-    fn bin(
-        &mut self,
-        s: &ServoSample,
-        leg_phase: GaitPhase,
-        ref_floor: i64,
-    ) -> Result<(), Rejection> {
-        let c = leg_phase.cycle();
+    /// Bin a validated sample into its leg cycle by its step phase (the leg's phase from its
+    /// lift-off); `ref_floor` is a reference cycle at or before the leg cycle, used to
+    /// (re)start the window.
+    fn bin(&mut self, s: &ServoSample, step: GaitPhase, ref_floor: i64) -> Result<(), Rejection> {
+        let c = step.cycle();
         let base = *self.base.get_or_insert(ref_floor.min(c));
         if c < base {
             return Err(Rejection::Late);
@@ -690,7 +770,7 @@ impl PhaseBinner {
         }
         let bin = s.leg as usize * BINS_PER_LEG
             + s.joint.index() * SECTIONS
-            + leg_phase.section().index();
+            + Section::of_step(step.deg(), self.swings_deg[s.leg as usize]).index();
         slot.bins[bin].push(Float::abs(s.load_nm));
         Ok(())
     }
@@ -702,16 +782,31 @@ impl PhaseBinner {
                 .unwrap_or(RunningStats::EMPTY)
         };
         let min = u64::from(self.cfg.min_samples_per_section);
+        let required = |leg: usize, role: JointRole, sec: Section| -> u64 {
+            if !self.cfg.rate_aware {
+                return min;
+            }
+            let n: u64 = Section::ALL
+                .iter()
+                .map(|&s| get(leg, role, s).count())
+                .sum();
+            let swing = self.swings_deg[leg] / 360.0;
+            let share = match sec {
+                Section::Lift | Section::Lower => 0.5 * swing,
+                Section::Support => 1.0 - swing,
+            };
+            min.min(Float::floor(0.5 * n as f64 * share) as u64)
+        };
         let pooled = |leg: usize, role: JointRole, secs: &[Section]| -> Option<RunningStats> {
             let mut acc = RunningStats::EMPTY;
             for &sec in secs {
                 let st = get(leg, role, sec);
-                if st.count() < min {
+                if st.count() < required(leg, role, sec) {
                     return None;
                 }
                 acc = acc.merged(&st);
             }
-            Some(acc)
+            (acc.count() >= 2).then_some(acc)
         };
         let floor = self.cfg.slippage_floor_nm;
         let mut legs = Vec::with_capacity(self.legs);

@@ -52,7 +52,7 @@ impl Characteristic {
 }
 
 /// A value for each characteristic, in [`Characteristic::ALL`] order.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct PerCharacteristic<T> {
     /// Slippage.
     pub slippage: T,

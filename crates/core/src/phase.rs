@@ -17,7 +17,9 @@
 //!   Offsets are taken in `[0°, 360°)`, so a leg's cycle `k` has always ended by the time the
 //!   reference cycle `k` has ended.
 //! * **Sections** of a leg's own phase ([`Section`]): lift `[0°, 90°)`, lower `[90°, 180°)`,
-//!   support `[180°, 360°)`.
+//!   support `[180°, 360°)` in the paper; a robot whose foot lifts off and touches down
+//!   elsewhere in the cycle states where ([`LegSections`]), and the swing is split in half
+//!   between lift and lower.
 //!
 //! Two sources of the reference phase are provided:
 //!
@@ -151,13 +153,174 @@ impl Section {
     }
 
     fn of_wrapped(deg: f64) -> Section {
-        if deg < 90.0 {
+        Self::of_step(deg, 180.0)
+    }
+
+    /// The section at `step_deg` in `[0, 360)` from lift-off, for a swing of `swing_deg`.
+    pub(crate) fn of_step(step_deg: f64, swing_deg: f64) -> Section {
+        if step_deg < 0.5 * swing_deg {
             Section::Lift
-        } else if deg < 180.0 {
+        } else if step_deg < swing_deg {
             Section::Lower
         } else {
             Section::Support
         }
+    }
+}
+
+/// Where a leg's foot lifts off and touches down, in degrees of the leg's own gait phase
+/// (reference phase + the leg's offset), and so where its three sections lie.
+///
+/// With swing `w = (touchdown − lift_off) mod 360` and step phase `d = (leg phase −
+/// lift_off) mod 360`: lift is `d ∈ [0, w/2)`, lower `[w/2, w)`, support `[w, 360)` — lift
+/// and lower split the swing in half, as the paper's 90°/90° split does for its 180° swing.
+/// [`LegSections::PAPER`] (lift-off 0°, touchdown 180°) gives the paper's sections exactly
+/// (§3.1, Fig. 2: lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°, 360°)`).
+///
+/// A robot whose foot leaves the ground before the reference's turning point has a negative
+/// lift-off (taken mod 360: −90° is 270°); a stance share `s` starting at touchdown `t` has
+/// lift-off `t + 360·s`, see [`LegSections::from_stance`].
+///
+/// ```
+/// use terrastride_core::phase::{LegSections, Section};
+///
+/// // A trot whose foot lifts off 90° before the turning point, with a 60 % stance.
+/// let s = LegSections::from_stance(-90.0, 0.6).unwrap();
+/// assert!((s.swing_deg() - 144.0).abs() < 1e-9);
+/// assert_eq!(s.section_of(280.0), Some(Section::Lift)); // 10° into the swing
+/// assert_eq!(s.section_of(0.0), Some(Section::Lower)); // 90° into the 144° swing
+/// assert_eq!(s.section_of(60.0), Some(Section::Support));
+/// assert_eq!(LegSections::PAPER.section_of(95.0), Some(Section::Lower));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LegSections {
+    /// Lift-off (start of the lift section), degrees of the leg's phase; any finite value,
+    /// taken mod 360.
+    pub lift_off_deg: f64,
+    /// Touchdown (start of the support section), degrees of the leg's phase; any finite
+    /// value, taken mod 360.
+    pub touchdown_deg: f64,
+}
+
+/// Sections that cannot be used.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum SectionsError {
+    /// Lift-off or touchdown is NaN or infinite.
+    #[error("lift-off {lift_off_deg}° and touchdown {touchdown_deg}° must be finite")]
+    NotFinite {
+        /// As given.
+        lift_off_deg: f64,
+        /// As given.
+        touchdown_deg: f64,
+    },
+    /// The swing or the support would be shorter than [`LegSections::MIN_SECTION_DEG`].
+    #[error(
+        "lift-off {lift_off_deg}° and touchdown {touchdown_deg}° leave a swing of {swing_deg}°: \
+         swing and support each need at least {min}°",
+        min = LegSections::MIN_SECTION_DEG
+    )]
+    TooShort {
+        /// As given.
+        lift_off_deg: f64,
+        /// As given.
+        touchdown_deg: f64,
+        /// `(touchdown − lift_off) mod 360`.
+        swing_deg: f64,
+    },
+    /// A stance share outside `(0, 1)`.
+    #[error("stance share {0} is not in (0, 1)")]
+    StanceShare(f64),
+}
+
+impl LegSections {
+    /// The paper's sections: lift-off at 0°, touchdown at 180°.
+    pub const PAPER: LegSections = LegSections {
+        lift_off_deg: 0.0,
+        touchdown_deg: 180.0,
+    };
+
+    /// Swing and support are each at least this long, degrees.
+    pub const MIN_SECTION_DEG: f64 = 2.0;
+
+    /// Validated sections from lift-off and touchdown (degrees of the leg's phase).
+    pub fn new(lift_off_deg: f64, touchdown_deg: f64) -> Result<Self, SectionsError> {
+        let s = Self {
+            lift_off_deg,
+            touchdown_deg,
+        };
+        s.validate().map(|()| s)
+    }
+
+    /// Sections from the lift-off and the share of the cycle the foot is on the ground.
+    pub fn from_stance(lift_off_deg: f64, stance_share: f64) -> Result<Self, SectionsError> {
+        if !(stance_share > 0.0 && stance_share < 1.0) {
+            return Err(SectionsError::StanceShare(stance_share));
+        }
+        Self::new(
+            lift_off_deg,
+            lift_off_deg + DEG_PER_CYCLE * (1.0 - stance_share),
+        )
+    }
+
+    /// Whether both angles are finite and swing and support are long enough.
+    pub fn validate(&self) -> Result<(), SectionsError> {
+        let not_finite = SectionsError::NotFinite {
+            lift_off_deg: self.lift_off_deg,
+            touchdown_deg: self.touchdown_deg,
+        };
+        let (_, swing_deg) = wrap_deg(self.touchdown_deg - self.lift_off_deg).ok_or(not_finite)?;
+        if !self.lift_off_deg.is_finite() {
+            return Err(not_finite);
+        }
+        let min = Self::MIN_SECTION_DEG;
+        if swing_deg < min || swing_deg > DEG_PER_CYCLE - min {
+            return Err(SectionsError::TooShort {
+                lift_off_deg: self.lift_off_deg,
+                touchdown_deg: self.touchdown_deg,
+                swing_deg,
+            });
+        }
+        Ok(())
+    }
+
+    /// The swing's length `(touchdown − lift_off) mod 360`, degrees (NaN if not finite).
+    pub fn swing_deg(&self) -> f64 {
+        wrap_deg(self.touchdown_deg - self.lift_off_deg).map_or(f64::NAN, |(_, d)| d)
+    }
+
+    /// The stance share, `1 − swing/360`.
+    pub fn stance_share(&self) -> f64 {
+        1.0 - self.swing_deg() / DEG_PER_CYCLE
+    }
+
+    /// Lift-off in `[0, 360)`.
+    pub fn lift_off_wrapped_deg(&self) -> f64 {
+        wrap_deg(self.lift_off_deg).map_or(f64::NAN, |(_, d)| d)
+    }
+
+    /// The section of a leg phase in degrees (any finite angle); `None` if not finite.
+    pub fn section_of(&self, leg_phase_deg: f64) -> Option<Section> {
+        let (_, d) = wrap_deg(leg_phase_deg - self.lift_off_deg)?;
+        Some(Section::of_step(d, self.swing_deg()))
+    }
+
+    /// A section's range in the leg's phase, `[start, end)` degrees with `start` in `[0,
+    /// 360)` and `end > start` (it may pass 360 when the section wraps).
+    pub fn range_deg(&self, section: Section) -> (f64, f64) {
+        let (l, w) = (self.lift_off_wrapped_deg(), self.swing_deg());
+        let (a, b) = match section {
+            Section::Lift => (0.0, w / 2.0),
+            Section::Lower => (w / 2.0, w),
+            Section::Support => (w, DEG_PER_CYCLE),
+        };
+        let start = wrap_deg(l + a).map_or(f64::NAN, |(_, d)| d);
+        (start, start + (b - a))
+    }
+}
+
+impl Default for LegSections {
+    fn default() -> Self {
+        Self::PAPER
     }
 }
 
@@ -570,7 +733,7 @@ impl ClosedCycle {
 const BELOW_360: f64 = f64::from_bits(DEG_PER_CYCLE.to_bits() - 1);
 
 /// What the [`RecoveredPhase`] detector has seen and done.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RecoveredPhaseCounters {
     /// Samples pushed.
     pub pushed: u64,
@@ -591,8 +754,20 @@ pub struct RecoveredPhaseCounters {
     pub fit_fallbacks: u64,
     /// Cycles closed and emitted.
     pub cycles_closed: u64,
-    /// Cycles detected but rejected (period out of bounds, period jump, asymmetric swing).
+    /// Cycles detected but rejected, all reasons: the four counts below add up to it.
     pub cycles_rejected: u64,
+    /// Rejected: the candidate period outside `[min_period_s, max_period_s]`.
+    pub rejected_period_bounds: u64,
+    /// Rejected: no maximum of the wave between the two minima (no forward sweep).
+    pub rejected_no_sweep: u64,
+    /// Rejected: the rise and the fall of the sweep differ by more than
+    /// `min_swing_symmetry` allows.
+    pub rejected_asymmetric: u64,
+    /// Rejected: the period jumped by more than `max_period_ratio` from the last accepted one.
+    pub rejected_period_jump: u64,
+    /// The shortest and longest candidate period rejected for its bounds, s (what the wave
+    /// actually did, when the bounds are wrong).
+    pub rejected_period_range_s: Option<(f64, f64)>,
     /// Restarts after a gap longer than a period.
     pub restarts: u64,
     /// Closed cycles lost because [`RecoveredPhase::pop_closed`] was not called often enough.
@@ -665,7 +840,8 @@ const OUTPUT_CAPACITY: usize = 16;
 ///    ([`RecoveredPhaseConfig::max_abs_value`]), duplicate and too-late samples are counted
 ///    and skipped. An isolated spike — a sample more than ¾ of the peak-to-peak away from
 ///    both its neighbours and from the median of the two samples either side — is skipped
-///    too (a Hampel-type screen; it delays processing by two samples).
+///    too (a Hampel-type screen; it delays processing by two samples), unless the log has
+///    fewer than about 12 samples a cycle, where a turning point looks the same.
 /// 2. **Turning points with hysteresis.** The wave is normalised so that cycle starts are
 ///    minima. A minimum is confirmed once the wave has risen above the running minimum by
 ///    `max(hysteresis_min, hysteresis_frac · peak-to-peak)`, a maximum symmetrically; the first
@@ -919,7 +1095,9 @@ impl RecoveredPhase {
     /// Spike screen (a Hampel-type test on five consecutive samples): the middle one is a
     /// spike, skipped and counted, if it is more than `SPIKE_FRAC` of the peak-to-peak away
     /// from both its neighbours and from the median of the four samples around it. A sample
-    /// next to a gap stays close to the neighbour on its own side and passes.
+    /// next to a gap stays close to the neighbour on its own side and passes. Off when the
+    /// five samples span more than a third of the last accepted period (or of
+    /// `min_period_s` before one): too few samples a cycle to tell a spike from the wave.
     fn screen(&mut self, s: Ext) {
         self.look.push_back(s);
         let n = self.look.len();
@@ -939,15 +1117,21 @@ impl RecoveredPhase {
             self.look[4],
         ];
         let mid = w[2].u;
-        let spike = self.p2p().is_some_and(|p2p| {
-            let thr = self.cfg.hysteresis_min.max(SPIKE_FRAC * p2p);
-            let mut around = [w[0].u, w[1].u, w[3].u, w[4].u];
-            around.sort_unstable_by(f64::total_cmp);
-            let median = 0.5 * (around[1] + around[2]);
-            Float::abs(mid - w[1].u) > thr
-                && Float::abs(mid - w[3].u) > thr
-                && Float::abs(mid - median) > thr
-        });
+        // With fewer than about 12 samples a cycle the five samples span a third of a period
+        // or more, and a turning point differs from its neighbours as much as a spike would:
+        // the screen is off (rate-aware), so a sparse log keeps its turning points.
+        let period = self.last_valid_period.unwrap_or(self.cfg.min_period_s);
+        let sparse = w[4].t - w[0].t > period / 3.0;
+        let spike = !sparse
+            && self.p2p().is_some_and(|p2p| {
+                let thr = self.cfg.hysteresis_min.max(SPIKE_FRAC * p2p);
+                let mut around = [w[0].u, w[1].u, w[3].u, w[4].u];
+                around.sort_unstable_by(f64::total_cmp);
+                let median = 0.5 * (around[1] + around[2]);
+                Float::abs(mid - w[1].u) > thr
+                    && Float::abs(mid - w[3].u) > thr
+                    && Float::abs(mid - median) > thr
+            });
         if spike {
             self.counters.spikes += 1;
             self.look.remove(2);
@@ -1275,9 +1459,18 @@ impl RecoveredPhase {
     fn validate(&mut self, start: Boundary, end: PendingMin, end_t: f64, end_u: f64) -> bool {
         let period = end_t - start.t;
         if !(period >= self.cfg.min_period_s && period <= self.cfg.max_period_s) {
+            self.counters.rejected_period_bounds += 1;
+            if period.is_finite() {
+                let r = self
+                    .counters
+                    .rejected_period_range_s
+                    .get_or_insert((period, period));
+                *r = (r.0.min(period), r.1.max(period));
+            }
             return false;
         }
         let Some(mx) = end.max_before.filter(|m| m.t > start.t && m.t < end.raw.t) else {
+            self.counters.rejected_no_sweep += 1;
             return false;
         };
         let rise = mx.u - start.u;
@@ -1285,6 +1478,7 @@ impl RecoveredPhase {
         if !(rise > 0.0 && fall > 0.0)
             || rise.min(fall) < self.cfg.min_swing_symmetry * rise.max(fall)
         {
+            self.counters.rejected_asymmetric += 1;
             return false;
         }
         let r = self.cfg.max_period_ratio;
@@ -1296,6 +1490,7 @@ impl RecoveredPhase {
                 Some(prev) if within(period, prev) => true,
                 _ => {
                     self.ratio_failed_period = Some(period);
+                    self.counters.rejected_period_jump += 1;
                     false
                 }
             },

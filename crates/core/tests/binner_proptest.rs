@@ -5,7 +5,7 @@
 use proptest::prelude::*;
 use terrastride_core::binner::{BinnerConfig, CycleCharacteristics, Estimate, PhaseBinner};
 use terrastride_core::characteristics::Characteristic;
-use terrastride_core::phase::{ClosedCycle, GaitPhase};
+use terrastride_core::phase::{ClosedCycle, GaitPhase, LegSections};
 use terrastride_core::telemetry::{JointRole, ServoSample};
 
 fn time() -> impl Strategy<Value = f64> {
@@ -239,5 +239,55 @@ proptest! {
         }
         let n = binner.counters();
         prop_assert_eq!(n.binned, loads.len() as u64);
+    }
+
+    /// With lift-off and touchdown anywhere in the cycle, every sample lands in the section
+    /// its leg phase falls in, counted from the leg's lift-off, and in the cycle of the step
+    /// (lift-off to lift-off) it belongs to: the counts match a direct computation in turns.
+    #[test]
+    fn samples_land_in_the_sections_their_lift_off_and_touchdown_imply(
+        lift_off in prop::array::uniform2(-400.0f64..400.0),
+        swing in prop::array::uniform2(5.0f64..355.0),
+        loads in prop::collection::vec((0u8..2, role(), -1.5f64..1.5, 0.0f64..2.0), 1..300),
+    ) {
+        let offsets = [0.0, 180.0];
+        let sections: Vec<LegSections> = (0..2)
+            .map(|l| LegSections::new(lift_off[l], lift_off[l] + swing[l]).unwrap())
+            .collect();
+        let mut cfg = BinnerConfig::new(offsets.to_vec());
+        cfg.leg_sections = sections.clone();
+        let mut binner = PhaseBinner::new(cfg).unwrap();
+        binner.close_through(0); // open the window at cycle 1, whatever comes first
+        let mut direct = vec![[[0usize; 3]; 3]; 2 * 8]; // [cycle * 2 + leg][role][section]
+        for (i, (leg, joint, load_nm, phase)) in loads.iter().enumerate() {
+            let l = *leg as usize;
+            let s = ServoSample { time_s: i as f64, leg: *leg, joint: *joint, load_nm: *load_nm, position_rad: 0.0 };
+            let turns = 1.0 + phase; // cycles 1–2; their steps end by cycle 3
+            binner.push(&s, GaitPhase::from_turns(turns)).unwrap();
+            // Step turns: the reference plus (offset − lift-off) taken into [0, 1).
+            let shift = ((offsets[l] - lift_off[l]) / 360.0).rem_euclid(1.0);
+            let step_turns = turns + shift;
+            let leg_deg = (turns * 360.0 + offsets[l]).rem_euclid(360.0);
+            // Sample phases within 1e-9 of a boundary could round either way; skip them.
+            let d = (leg_deg - lift_off[l]).rem_euclid(360.0);
+            let near = |b: f64| (d - b).abs() < 1e-6 || (d - b).abs() > 360.0 - 1e-6;
+            prop_assume!(!near(0.0) && !near(swing[l] / 2.0) && !near(swing[l]));
+            let cycle = step_turns.floor() as usize;
+            let sec = sections[l].section_of(leg_deg).unwrap().index();
+            direct[cycle * 2 + l][joint.index()][sec] += 1;
+        }
+        let reports = binner.close_through(5);
+        let mut seen = 0usize;
+        for r in &reports {
+            for leg in 0..2 {
+                prop_assert_eq!(
+                    r.section_counts[leg].map(|row| row.map(|n| n as usize)),
+                    direct[r.cycle as usize * 2 + leg],
+                    "cycle {} leg {}", r.cycle, leg
+                );
+                seen += r.section_counts[leg].iter().flatten().map(|&n| n as usize).sum::<usize>();
+            }
+        }
+        prop_assert_eq!(seen, loads.len());
     }
 }

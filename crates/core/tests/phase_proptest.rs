@@ -59,6 +59,11 @@ proptest! {
         }
         let n = rec.counters();
         prop_assert_eq!(n.pushed, pushed);
+        // Every rejected cycle has its reason counted.
+        prop_assert_eq!(
+            n.cycles_rejected,
+            n.rejected_period_bounds + n.rejected_no_sweep + n.rejected_asymmetric + n.rejected_period_jump
+        );
         let cfg = RecoveredPhaseConfig::default();
         for w in cycles.windows(2) {
             prop_assert!(w[1].index > w[0].index);

@@ -548,3 +548,61 @@ fn open_cycle_estimate_and_bad_samples() {
     let q = rec.phase_of(5.25).expect("closed");
     assert!((q.deg() - 90.0).abs() < 0.1);
 }
+
+#[test]
+fn period_bounds_that_exclude_the_gait_reject_every_cycle_and_report_the_waves_periods() {
+    // A 0.3 s gait with bounds of 0.5–2 s: nothing is accepted, and the counters say why and
+    // what the wave did.
+    let cfg = RecoveredPhaseConfig {
+        min_period_s: 0.5,
+        max_period_s: 2.0,
+        ..RecoveredPhaseConfig::default()
+    };
+    let mut rec = RecoveredPhase::new(cfg);
+    for i in 0..2000 {
+        let t = i as f64 / 200.0;
+        rec.push(t, -0.3 * (std::f64::consts::TAU * t / 0.3).cos());
+    }
+    rec.flush();
+    assert!(rec.pop_closed().is_none());
+    let n = rec.counters();
+    assert!(n.cycles_rejected > 20, "{n:?}");
+    assert_eq!(n.rejected_period_bounds, n.cycles_rejected, "{n:?}");
+    let (lo, hi) = n.rejected_period_range_s.unwrap();
+    assert!(
+        (lo - 0.3).abs() < 0.01 && (hi - 0.3).abs() < 0.01,
+        "{lo} {hi}"
+    );
+}
+
+#[test]
+fn a_fast_gait_at_a_slow_rate_keeps_its_turning_points() {
+    // A 3.3 Hz gait sampled at 20 Hz with 30 % of the samples dropped: about 4 samples a
+    // cycle. No turning-point sample may be screened out as a spike, and the cycles are found.
+    let mut rng = SmallRng::seed_from_u64(7);
+    let f = 3.3;
+    let mut rec = RecoveredPhase::new(RecoveredPhaseConfig {
+        min_period_s: 0.1,
+        ..RecoveredPhaseConfig::default()
+    });
+    let mut cycles = Vec::new();
+    for i in 0..(60.0 * 20.0) as usize {
+        if rng.random::<f64>() < 0.3 {
+            continue;
+        }
+        let t = i as f64 / 20.0;
+        rec.push(t, -0.3 * (2.0 * PI * f * t).cos());
+        while let Some(c) = rec.pop_closed() {
+            cycles.push(c);
+        }
+    }
+    let n = rec.counters();
+    assert_eq!(n.spikes, 0, "{n:?}");
+    // At ~4 samples a cycle the sub-sample fit is coarse; most cycles must still be accepted
+    // with the right period.
+    assert!(cycles.len() > 100, "{} cycles of 198; {n:?}", cycles.len());
+    let mut periods: Vec<f64> = cycles.iter().map(ClosedCycle::period_s).collect();
+    periods.sort_by(f64::total_cmp);
+    let median = periods[periods.len() / 2];
+    assert!((median * f - 1.0).abs() < 0.03, "median period {median}");
+}

@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use terrastride_gait::plant::{JointGoals, Telemetry};
+use terrastride_gait::plant::{GroundTruthSample, JointGoals, Telemetry};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_logs::writer::LongCsvWriter;
 
@@ -23,14 +23,16 @@ pub struct CsvLogError {
     pub source: std::io::Error,
 }
 
-/// A [`TrialObserver`] that writes every servo sample and every goal sent as long-format
-/// CSV rows, in time order: goals stamped before the end of their tick (a settle tick's,
+/// A [`TrialObserver`] that writes every servo sample, every goal sent and, when the plant
+/// has ground truth, each foot's normal force, as long-format CSV rows, in time order: goals
+/// stamped before the end of their tick (a settle tick's,
 /// sent at its start) before its telemetry, the loop's goals (sent at the end of a tick)
 /// after it.
 pub struct CsvRecorder<W: Write> {
     path: PathBuf,
     writer: LongCsvWriter<W>,
     error: Option<std::io::Error>,
+    forces: Vec<f64>,
 }
 
 impl CsvRecorder<BufWriter<File>> {
@@ -54,6 +56,7 @@ impl<W: Write> CsvRecorder<W> {
             path: path.to_path_buf(),
             writer: LongCsvWriter::new(out, legs)?,
             error: None,
+            forces: Vec::new(),
         })
     }
 
@@ -62,13 +65,28 @@ impl<W: Write> CsvRecorder<W> {
         if goals_first {
             self.writer.goals(goals.time_s, &goals.positions_rad)?;
         }
+        // Servo samples and ground-truth samples merged by time (each in time order), so
+        // that the log's time never goes back.
+        let mut truth = t.ground_truth.iter().peekable();
         for s in &t.servo {
+            while let Some(g) = truth.next_if(|g| g.time_s <= s.time_s) {
+                self.feet(g)?;
+            }
             self.writer.servo(s)?;
+        }
+        for g in truth {
+            self.feet(g)?;
         }
         if !goals_first {
             self.writer.goals(goals.time_s, &goals.positions_rad)?;
         }
         Ok(())
+    }
+
+    fn feet(&mut self, g: &GroundTruthSample) -> std::io::Result<()> {
+        self.forces.clear();
+        self.forces.extend(g.feet.iter().map(|f| f.normal_force_n));
+        self.writer.feet(g.time_s, &self.forces)
     }
 
     /// Flush and return the writer, or the first write error met while recording.

@@ -11,8 +11,10 @@
 //! | module | what |
 //! | --- | --- |
 //! | [`map`] | the robot map file: format, units, roles, reference; PhantomX and quadruped built in |
+//! | [`overrides`] | command-line changes to a map (reference, period bounds, offsets, sections), and the changed map as TOML |
 //! | [`reader`] | the streaming CSV reader: wide and long, messy-log handling, errors with file:line:column |
 //! | [`replay`] | reader → `RecoveredPhase` → `PhaseBinner` → per-cycle characteristics, summary, plot data |
+//! | [`runs`] | run summaries (mean of the cycle values with a 95 % interval, per leg and robot) and pairwise comparisons of runs (Welch's test, distance matrix) |
 //! | [`report`] | text, CSV and streamed JSON output of a replay |
 //! | [`plot`] | Figure-3-style plots (load vs time and vs gait phase), SVG and PNG |
 //! | [`writer`] | long-format CSV writer (what `terrastride walk --csv` writes) |
@@ -73,9 +75,11 @@
 #![warn(missing_docs)]
 
 pub mod map;
+pub mod overrides;
 pub mod plot;
 pub mod reader;
 pub mod replay;
 pub mod report;
+pub mod runs;
 pub mod synth;
 pub mod writer;

@@ -19,6 +19,7 @@
 //! load_kind = "load"
 //! position_kind = "position"
 //! goal_kind = "goal"
+//! contact_kind = "contact"
 //!
 //! [reference]                    # the gait-phase reference (paper §3.1)
 //! joint = "FL_hip"               # a joint of [[joints]]
@@ -28,9 +29,16 @@
 //! min_period_s = 0.2             # shortest and longest plausible gait period, s
 //! max_period_s = 10.0
 //!
+//! [sections]                     # where every leg's foot lifts off and touches down,
+//!                                # degrees of the leg's own phase (defaults: the paper's)
+//! lift_off_deg = 0.0             # start of lift; any angle, −90 = 270
+//! touchdown_deg = 180.0          # start of support; or instead give
+//! # stance_share = 0.6           #   the share of the cycle on the ground
+//!
 //! [[legs]]                       # in leg order; the first is the reference leg
 //! name = "FL"
 //! offset_deg = 0.0               # the leg's phase offset in the gait, degrees [0, 360)
+//! # lift_off_deg, touchdown_deg  # this leg's own sections, overriding [sections]
 //!
 //! [[joints]]
 //! name = "FL_hip"                # unique; long format: the value in the joint column
@@ -40,6 +48,7 @@
 //! load = { unit = "N·m" }        # the joint's signals; each optional, see below
 //! position = { unit = "rad" }
 //! goal = { unit = "rad" }
+//! contact = { unit = "1" }       # the leg's foot contact: "1" (flag) or "N" (force)
 //!
 //! [cleaning]
 //! held_repeats = "keep"          # "keep" or "drop" a value equal to the signal's previous
@@ -52,7 +61,9 @@
 //! gap_s = 0.5                    # intervals longer than this are counted as gaps
 //!
 //! [replay]
-//! min_samples_per_section = 2    # a characteristic needs this many samples per section
+//! min_samples_per_section = 2    # a characteristic needs this many samples per section,
+//! rate_aware = true              # or fewer where the log has few samples a cycle: at most
+//!                                # half those the section's share of the cycle would get
 //! ring_capacity = 262144         # load samples held until their cycle closes
 //! plot = ["FL_hip", "FL_knee"]   # joints whose load is plotted against the gait phase
 //!                                # (default: the reference leg's coxa and femur roles)
@@ -73,7 +84,7 @@ use std::collections::{HashMap, HashSet};
 use terrastride_units::ax12;
 
 use serde::{Deserialize, Serialize};
-use terrastride_core::phase::{RecoveredPhaseConfig, SweepDirection};
+use terrastride_core::phase::{LegSections, RecoveredPhaseConfig, SweepDirection};
 use terrastride_core::telemetry::JointRole;
 
 /// The built-in PhantomX AX Mark II map (TOML source): long format as written by
@@ -94,11 +105,24 @@ pub enum Signal {
     Position,
     /// Goal (commanded) joint position, rad.
     Goal,
+    /// The foot's ground contact of the joint's leg: a contact flag (1 on the ground, 0 in
+    /// the air) or a foot force, N; the foot is on the ground where the value is above zero
+    /// (set a force sensor's noise threshold as the signal's `zero`). Put it on any joint of the
+    /// leg (a joint with `role = "ignore"` named after the foot reads best).
+    Contact,
 }
 
 impl Signal {
     /// All signals, in index order.
-    pub const ALL: [Signal; 3] = [Signal::Load, Signal::Position, Signal::Goal];
+    pub const ALL: [Signal; 4] = [
+        Signal::Load,
+        Signal::Position,
+        Signal::Goal,
+        Signal::Contact,
+    ];
+
+    /// Number of signals.
+    pub const COUNT: usize = Self::ALL.len();
 
     /// Index in [`Signal::ALL`].
     pub const fn index(self) -> usize {
@@ -106,6 +130,7 @@ impl Signal {
             Signal::Load => 0,
             Signal::Position => 1,
             Signal::Goal => 2,
+            Signal::Contact => 3,
         }
     }
 
@@ -115,6 +140,7 @@ impl Signal {
             Signal::Load => "load",
             Signal::Position => "position",
             Signal::Goal => "goal",
+            Signal::Contact => "contact",
         }
     }
 }
@@ -216,6 +242,8 @@ pub struct LegMap {
     pub name: String,
     /// Phase offset in the gait, degrees in `[0, 360)`.
     pub offset_deg: f64,
+    /// Where its foot lifts off and touches down in its own phase.
+    pub sections: LegSections,
 }
 
 /// One joint, resolved.
@@ -228,7 +256,7 @@ pub struct JointMap {
     /// The characteristic role, `None` for `ignore`.
     pub role: Option<JointRole>,
     /// Signals by [`Signal::index`].
-    pub signals: [Option<SignalMap>; 3],
+    pub signals: [Option<SignalMap>; Signal::COUNT],
 }
 
 /// The gait-phase reference, resolved.
@@ -285,6 +313,8 @@ pub struct LongColumns {
     pub position_kind: String,
     /// Kind name of goal positions.
     pub goal_kind: String,
+    /// Kind name of foot contacts.
+    pub contact_kind: String,
 }
 
 impl Default for LongColumns {
@@ -296,6 +326,7 @@ impl Default for LongColumns {
             load_kind: "load".into(),
             position_kind: "position".into(),
             goal_kind: "goal".into(),
+            contact_kind: "contact".into(),
         }
     }
 }
@@ -309,6 +340,8 @@ impl LongColumns {
             Some(Signal::Position)
         } else if kind == self.goal_kind {
             Some(Signal::Goal)
+        } else if kind == self.contact_kind {
+            Some(Signal::Contact)
         } else {
             None
         }
@@ -320,6 +353,7 @@ impl LongColumns {
             Signal::Load => &self.load_kind,
             Signal::Position => &self.position_kind,
             Signal::Goal => &self.goal_kind,
+            Signal::Contact => &self.contact_kind,
         }
     }
 }
@@ -349,6 +383,8 @@ pub struct RobotMap {
     pub cleaning: Cleaning,
     /// Minimum samples per section for a characteristic.
     pub min_samples_per_section: u32,
+    /// Whether that minimum follows the samples a cycle (the binner's `rate_aware`).
+    pub rate_aware: bool,
     /// Binner ring capacity, samples.
     pub ring_capacity: usize,
     /// Joints plotted against the gait phase (indices into `joints`).
@@ -407,6 +443,16 @@ struct MapFile {
     cleaning: Cleaning,
     #[serde(default)]
     replay: ReplayFile,
+    #[serde(default)]
+    sections: SectionsFile,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct SectionsFile {
+    lift_off_deg: Option<f64>,
+    touchdown_deg: Option<f64>,
+    stance_share: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -448,6 +494,8 @@ fn half() -> f64 {
 struct LegFile {
     name: String,
     offset_deg: f64,
+    lift_off_deg: Option<f64>,
+    touchdown_deg: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -459,6 +507,7 @@ struct JointFile {
     load: Option<SignalFile>,
     position: Option<SignalFile>,
     goal: Option<SignalFile>,
+    contact: Option<SignalFile>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq)]
@@ -489,6 +538,7 @@ fn one() -> f64 {
 #[serde(deny_unknown_fields, default)]
 struct ReplayFile {
     min_samples_per_section: u32,
+    rate_aware: bool,
     ring_capacity: usize,
     plot: Option<Vec<String>>,
 }
@@ -497,6 +547,7 @@ impl Default for ReplayFile {
     fn default() -> Self {
         Self {
             min_samples_per_section: 2,
+            rate_aware: true,
             ring_capacity: 1 << 18,
             plot: None,
         }
@@ -569,6 +620,21 @@ impl RobotMap {
         if f.legs.is_empty() || f.legs.len() > 255 {
             return Err(bad("legs", format!("{} legs: need 1 to 255", f.legs.len())));
         }
+        let sf = &f.sections;
+        let default_sections = match (sf.lift_off_deg, sf.touchdown_deg, sf.stance_share) {
+            (_, Some(_), Some(_)) => {
+                return Err(bad(
+                    "sections",
+                    "give touchdown_deg or stance_share, not both".into(),
+                ));
+            }
+            (l, None, Some(share)) => LegSections::from_stance(l.unwrap_or(0.0), share),
+            (l, t, None) => LegSections::new(
+                l.unwrap_or(LegSections::PAPER.lift_off_deg),
+                t.unwrap_or(LegSections::PAPER.touchdown_deg),
+            ),
+        }
+        .map_err(|e| bad("sections", e.to_string()))?;
         let mut legs = Vec::with_capacity(f.legs.len());
         let mut leg_index = HashMap::new();
         for (i, l) in f.legs.iter().enumerate() {
@@ -581,9 +647,15 @@ impl RobotMap {
             if leg_index.insert(l.name.clone(), i).is_some() {
                 return Err(bad("legs", format!("leg {:?} given twice", l.name)));
             }
+            let sections = LegSections::new(
+                l.lift_off_deg.unwrap_or(default_sections.lift_off_deg),
+                l.touchdown_deg.unwrap_or(default_sections.touchdown_deg),
+            )
+            .map_err(|e| bad(&format!("legs[{i}] ({})", l.name), e.to_string()))?;
             legs.push(LegMap {
                 name: l.name.clone(),
                 offset_deg: l.offset_deg,
+                sections,
             });
         }
         let mut joints: Vec<JointMap> = Vec::with_capacity(f.joints.len());
@@ -613,11 +685,12 @@ impl RobotMap {
             if joint_index.insert(j.name.clone(), i).is_some() {
                 return Err(bad("joints", format!("joint {:?} given twice", j.name)));
             }
-            let mut signals: [Option<SignalMap>; 3] = [None, None, None];
+            let mut signals: [Option<SignalMap>; Signal::COUNT] = [None, None, None, None];
             for (sig, spec) in [
                 (Signal::Load, &j.load),
                 (Signal::Position, &j.position),
                 (Signal::Goal, &j.goal),
+                (Signal::Contact, &j.contact),
             ] {
                 let Some(spec) = spec else { continue };
                 let fname = field(sig.name());
@@ -636,6 +709,7 @@ impl RobotMap {
                 }
                 let unit = spec.unit.clone().unwrap_or_else(|| match sig {
                     Signal::Load => "N·m".into(),
+                    Signal::Contact => "1".into(),
                     _ => "rad".into(),
                 });
                 let linear = |u: f64| Conversion::Linear {
@@ -652,11 +726,12 @@ impl RobotMap {
                     (Signal::Position | Signal::Goal, "ax12") => {
                         Conversion::Ax12Position { scale: spec.scale }
                     }
+                    (Signal::Contact, "1" | "N") => linear(1.0),
                     (_, u) => {
-                        let known = if sig == Signal::Load {
-                            "N·m, mN·m, ax12"
-                        } else {
-                            "rad, mrad, deg, ax12"
+                        let known = match sig {
+                            Signal::Load => "N·m, mN·m, ax12",
+                            Signal::Contact => "1 (a contact flag), N (a foot force)",
+                            _ => "rad, mrad, deg, ax12",
                         };
                         return Err(bad(&fname, format!("unknown unit {u:?} ({known})")));
                     }
@@ -684,7 +759,7 @@ impl RobotMap {
         let ref_joint = *joint_index
             .get(&r.joint)
             .ok_or_else(|| bad("reference.joint", format!("no joint named {:?}", r.joint)))?;
-        if r.signal == Signal::Load {
+        if matches!(r.signal, Signal::Load | Signal::Contact) {
             return Err(bad(
                 "reference.signal",
                 "the reference is a position wave: \"goal\" or \"position\"".into(),
@@ -768,6 +843,7 @@ impl RobotMap {
             },
             cleaning: f.cleaning,
             min_samples_per_section: f.replay.min_samples_per_section.max(1),
+            rate_aware: f.replay.rate_aware,
             ring_capacity: f.replay.ring_capacity,
             plot,
         })
@@ -776,6 +852,11 @@ impl RobotMap {
     /// Each leg's offset, degrees, in leg order (for the binner).
     pub fn leg_offsets_deg(&self) -> Vec<f64> {
         self.legs.iter().map(|l| l.offset_deg).collect()
+    }
+
+    /// Each leg's sections, in leg order (for the binner).
+    pub fn leg_sections(&self) -> Vec<LegSections> {
+        self.legs.iter().map(|l| l.sections).collect()
     }
 
     /// The joint with this name.

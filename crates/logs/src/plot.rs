@@ -1,7 +1,8 @@
 //! Gait-phase plots in the style of the paper's Figure 3: the load of chosen joints against
 //! time (top: messy, hard to compare) and against the leg's own gait phase (bottom: the
-//! sections lift `[0°, 90°)`, lower `[90°, 180°)`, support `[180°, 360°)` marked), with the
-//! mean load per phase bin as a line over the sampled points.
+//! sections of the first plotted joint's leg marked — the paper's lift `[0°, 90°)`, lower
+//! `[90°, 180°)`, support `[180°, 360°)` unless the map moves them), with the mean load per
+//! phase bin as a line over the sampled points.
 //!
 //! Rendered with `plotters` to SVG and to PNG (RGB, encoded with `png`). Text uses DejaVu
 //! Sans embedded in the binary (`dejavu` crate), so no system font or font library is needed.
@@ -11,6 +12,8 @@ use std::sync::OnceLock;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+
+use terrastride_core::phase::{LegSections, Section};
 
 use crate::replay::{PLOT_BIN_DEG, PhasePlotData};
 
@@ -228,19 +231,27 @@ where
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    for (deg, label) in [(0.0, "lift"), (90.0, "lower"), (180.0, "support")] {
-        if deg > 0.0 {
+    // The sections of the first plotted joint's leg (the paper's unless the map moves them).
+    let sections = data
+        .joints
+        .first()
+        .map_or(LegSections::PAPER, |j| j.sections);
+    for sec in Section::ALL {
+        let (start, _) = sections.range_deg(sec);
+        if start > 0.0 {
             chart
                 .draw_series(std::iter::once(PathElement::new(
-                    vec![(deg, y0), (deg, y1)],
+                    vec![(start, y0), (start, y1)],
                     BLACK.mix(0.5),
                 )))
                 .map_err(e)?;
         }
+        // The label just after the boundary, or at the left edge for a section that wraps.
+        let at = if start + 40.0 > 360.0 { 0.0 } else { start };
         chart
             .draw_series(std::iter::once(Text::new(
-                label,
-                (deg + 4.0, y1 - 0.04 * (y1 - y0)),
+                sec.name(),
+                (at + 4.0, y1 - 0.04 * (y1 - y0)),
                 ("sans-serif", 15),
             )))
             .map_err(e)?;

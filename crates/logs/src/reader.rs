@@ -413,7 +413,7 @@ impl<R: Read> CsvLog<R> {
                             let col = need(&s.column);
                             columns.push(WideColumn {
                                 col,
-                                slot: ji * 3 + sig.index(),
+                                slot: ji * Signal::COUNT + sig.index(),
                                 joint: ji,
                                 signal: sig,
                                 conversion: s.conversion,
@@ -455,7 +455,7 @@ impl<R: Read> CsvLog<R> {
         };
         Ok(Self {
             file: file.to_string(),
-            last_value: vec![(f64::NAN, f64::NEG_INFINITY); map.joints.len() * 3],
+            last_value: vec![(f64::NAN, f64::NEG_INFINITY); map.joints.len() * Signal::COUNT],
             map: map.clone(),
             rdr,
             header,
@@ -705,7 +705,7 @@ impl<R: Read> CsvLog<R> {
                     return Ok(false);
                 };
                 let v = self.convert(*value, &conversion, raw, &unit)?;
-                if self.keep(ji * 3 + sig.index(), t, v) {
+                if self.keep(ji * Signal::COUNT + sig.index(), t, v) {
                     out.push(Reading {
                         time_s: t,
                         joint: ji,

@@ -26,8 +26,8 @@ use serde::Serialize;
 use terrastride_core::binner::{
     BinnerConfig, BinnerCounters, BinnerError, CycleCharacteristics, PhaseBinner,
 };
-use terrastride_core::phase::{ClosedCycle, RecoveredPhase, RecoveredPhaseCounters};
-use terrastride_core::telemetry::ServoSample;
+use terrastride_core::phase::{ClosedCycle, LegSections, RecoveredPhase, RecoveredPhaseCounters};
+use terrastride_core::telemetry::{JointRole, ServoSample};
 
 use crate::map::{RobotMap, Signal};
 use crate::reader::{CsvLog, LogError, ReadCounters, Reading};
@@ -38,14 +38,21 @@ pub const PLOT_POINTS: usize = 4000;
 pub const PLOT_BIN_DEG: f64 = 5.0;
 /// Length of the time-domain panel, s from the first sample.
 pub const PLOT_TIME_WINDOW_S: f64 = 20.0;
-/// Plotted samples held until their cycle closes.
-const PLOT_RING: usize = 1 << 16;
+/// Plotted and stance-signal samples held until their cycle closes.
+const PLOT_RING: usize = 1 << 17;
+/// Width of the phase bins of the stance profile, degrees.
+pub const STANCE_BIN_DEG: f64 = 5.0;
+/// The stance shares a stance estimate may find (walking gaits: a trot about 0.5–0.6, a
+/// tripod 0.5, a wave gait 0.83).
+pub const STANCE_SHARE_RANGE: (f64, f64) = (0.25, 0.9);
 
 /// One closed gait cycle of the replay.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReplayCycle {
-    /// The reference cycle this report's index belongs to, when it was detected (cycles
-    /// skipped over a gap are reported without one, with every value `None`).
+    /// The reference cycle this report's index belongs to, when it was detected. A leg
+    /// cycle whose reference cycle was rejected or lost in a gap is reported without one; a
+    /// leg offset from the reference may still have whole sections of it in the neighbouring
+    /// accepted cycle, and only those give values.
     pub reference: Option<ClosedCycle>,
     /// The characteristics (per leg and robot, 95 % intervals, sample counts).
     pub characteristics: CycleCharacteristics,
@@ -99,8 +106,161 @@ pub struct ReplaySummary {
     pub cycles: Vec<ClosedCycle>,
     /// Their periods.
     pub periods: PeriodStats,
-    /// Cycle reports emitted (including cycles skipped over gaps).
+    /// Cycle reports emitted (including those without a reference cycle).
     pub reports: u64,
+    /// Per leg (map order): the sections the characteristics were binned with.
+    pub sections: Vec<NamedSections>,
+    /// Per leg (map order): where its foot was found to lift off and touch down, from its
+    /// contact signal, or from its femur-role load where the log has no contact samples;
+    /// `None` where neither covers three quarters of the leg's phase.
+    pub stance: Vec<Option<StanceEstimate>>,
+}
+
+/// A leg's sections, by name.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NamedSections {
+    /// Leg name.
+    pub leg: String,
+    /// Lift-off and touchdown, degrees of the leg's phase.
+    #[serde(flatten)]
+    pub sections: LegSections,
+}
+
+/// Where a stance signal puts a leg's lift-off and touchdown.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StanceEstimate {
+    /// Leg name.
+    pub leg: String,
+    /// The joint whose signal was used.
+    pub joint: String,
+    /// `contact` or `load` (the femur role's load: it bears the body's weight on the ground).
+    pub signal: Signal,
+    /// Where the signal leaves its stance level, degrees of the leg's phase in `[0, 360)`.
+    pub lift_off_deg: f64,
+    /// Where it reaches its stance level, degrees of the leg's phase in `[0, 360)`.
+    pub touchdown_deg: f64,
+    /// Share of the cycle on the ground.
+    pub stance_share: f64,
+    /// Share of the profile's variance over the phase that a stance level and a swing level
+    /// explain (0–1; a contact flag gives nearly 1, a load about 0.5–0.8; below 0.4 the
+    /// signal is not two-level and the estimate is weak).
+    pub explained: f64,
+    /// Samples behind the profile.
+    pub samples: u64,
+}
+
+/// The mean of a signal per [`STANCE_BIN_DEG`] bin of a leg's phase.
+struct StanceProfile {
+    leg: usize,
+    joint: usize,
+    signal: Signal,
+    offset_deg: f64,
+    sums: Vec<(f64, u64)>,
+}
+
+impl StanceProfile {
+    /// Lift-off and touchdown from the profile of bin means: the split of the circle into two
+    /// arcs that a constant on each fits best (least squares), the arc farther from zero being
+    /// the stance (a contact flag or a foot force is larger there; a lift joint's load bears
+    /// the body's weight there, whatever its sign, while the swing's load is the leg's own).
+    /// Each boundary is then placed where the bin means cross the midpoint of the two arcs'
+    /// means (linear between bin centres).
+    fn estimate(&self, map: &RobotMap) -> Option<StanceEstimate> {
+        let n = self.sums.len();
+        let samples: u64 = self.sums.iter().map(|s| s.1).sum();
+        let filled = self.sums.iter().filter(|s| s.1 > 0).count();
+        if filled * 4 < n * 3 {
+            return None; // fewer than three quarters of the bins seen
+        }
+        // Empty bins take the previous filled bin's mean (circularly).
+        let first = self.sums.iter().position(|s| s.1 > 0)?;
+        let mut v = vec![0.0; n];
+        let mut last = self.sums[first].0 / self.sums[first].1 as f64;
+        for k in 0..n {
+            let i = (first + k) % n;
+            let (sum, c) = self.sums[i];
+            if c > 0 {
+                last = sum / c as f64;
+            }
+            v[i] = last;
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        // Prefix sums over two turns, for the sum of any arc.
+        let mut prefix = vec![0.0; 2 * n + 1];
+        for i in 0..2 * n {
+            prefix[i + 1] = prefix[i] + v[i % n];
+        }
+        let total = prefix[n];
+        // Stance arcs of STANCE_SHARE_RANGE, so that a short load peak (the leg accelerating
+        // up at lift-off) is never taken for a stance.
+        let lo = (STANCE_SHARE_RANGE.0 * n as f64).ceil() as usize;
+        let hi = (STANCE_SHARE_RANGE.1 * n as f64).floor() as usize;
+        let (mut best, mut best_score) = (None, f64::NEG_INFINITY);
+        for start in 0..n {
+            for len in lo..=hi {
+                let s1 = prefix[start + len] - prefix[start];
+                let s2 = total - s1;
+                let (l1, l2) = (len as f64, (n - len) as f64);
+                let (m_stance, m_swing) = (s1 / l1, s2 / l2);
+                // The stance arc is the one farther from zero.
+                if m_stance.abs() < m_swing.abs() {
+                    continue;
+                }
+                // Least squares with a constant per arc: maximise Σ len·mean².
+                let score = s1 * s1 / l1 + s2 * s2 / l2;
+                if score > best_score {
+                    best_score = score;
+                    best = Some((start, len, m_stance, m_swing));
+                }
+            }
+        }
+        let (start, stance_len, m_stance, m_swing) = best?;
+        if m_stance == m_swing {
+            return None;
+        }
+        // Share of the profile's variance that the two levels explain.
+        let sst = v.iter().map(|x| x * x).sum::<f64>() - total * total / n as f64;
+        let explained = if sst > 0.0 {
+            ((best_score - total * total / n as f64) / sst).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let mid = 0.5 * (m_stance + m_swing);
+        let centre = |i: usize| (i as f64 + 0.5) * STANCE_BIN_DEG;
+        // Where the means cross `mid` between bin `i` and the next.
+        let crossing = |i: usize| {
+            let j = (i + 1) % n;
+            let (vi, vj) = (v[i], v[j]);
+            let f = if vj != vi {
+                (mid - vi) / (vj - vi)
+            } else {
+                0.5
+            };
+            (centre(i) + f.clamp(0.0, 1.0) * STANCE_BIN_DEG).rem_euclid(360.0)
+        };
+        let touchdown_deg = crossing((start + n - 1) % n);
+        let lift_off_deg = crossing((start + stance_len - 1) % n);
+        let stance_deg = (lift_off_deg - touchdown_deg).rem_euclid(360.0);
+        Some(StanceEstimate {
+            leg: map.legs[self.leg].name.clone(),
+            joint: map.joints[self.joint].name.clone(),
+            signal: self.signal,
+            lift_off_deg,
+            touchdown_deg,
+            stance_share: stance_deg / 360.0,
+            explained,
+            samples,
+        })
+    }
+}
+
+/// Where a held sample goes once its cycle closes.
+#[derive(Clone, Copy)]
+enum Profiled {
+    Plot(usize),
+    Stance(usize),
 }
 
 /// Phase-domain plot data of one joint.
@@ -110,6 +270,8 @@ pub struct JointPlot {
     pub joint: String,
     /// Leg name.
     pub leg: String,
+    /// The leg's sections.
+    pub sections: LegSections,
     /// `(leg phase °, load N·m)`, a uniform sample of at most [`PLOT_POINTS`].
     pub points: Vec<(f64, f64)>,
     /// Mean load per [`PLOT_BIN_DEG`] bin, N·m (`None` for an empty bin).
@@ -148,7 +310,11 @@ pub struct Replay {
     plots: Vec<PlotState>,
     /// Plot index per joint (`usize::MAX`: not plotted).
     plot_of_joint: Vec<usize>,
-    plot_ring: VecDeque<(f64, f64, usize)>,
+    /// Stance profile index per joint and signal (`usize::MAX`: none), `[joint][0]` for its
+    /// load, `[joint][1]` for its contact.
+    stance_of_joint: Vec<[usize; 2]>,
+    stance: Vec<StanceProfile>,
+    plot_ring: VecDeque<(f64, f64, Profiled)>,
     first_time_s: Option<f64>,
     rng: u64,
 }
@@ -159,6 +325,8 @@ impl Replay {
         let mut cfg = BinnerConfig::new(map.leg_offsets_deg());
         cfg.min_samples_per_section = map.min_samples_per_section;
         cfg.ring_capacity = map.ring_capacity;
+        cfg.leg_sections = map.leg_sections();
+        cfg.rate_aware = map.rate_aware;
         let binner = PhaseBinner::new(cfg)?;
         let mut plot_of_joint = vec![usize::MAX; map.joints.len()];
         let plots = map
@@ -176,6 +344,7 @@ impl Replay {
                     plot: JointPlot {
                         joint: joint.name.clone(),
                         leg: leg.name.clone(),
+                        sections: leg.sections,
                         ..JointPlot::default()
                     },
                     sums: vec![(0.0, 0); bins],
@@ -183,7 +352,38 @@ impl Replay {
                 }
             })
             .collect();
+        // The stance signals of each leg: its contact signal and its femur role's load; the
+        // contact's profile is used when it has samples, else the load's.
+        let mut stance_of_joint = vec![[usize::MAX; 2]; map.joints.len()];
+        let mut stance = Vec::new();
+        let bins = (360.0 / STANCE_BIN_DEG).round() as usize;
+        for (leg, l) in map.legs.iter().enumerate() {
+            let on_leg = |j: &&crate::map::JointMap| j.leg == leg;
+            let contact = map
+                .joints
+                .iter()
+                .enumerate()
+                .find(|(_, j)| on_leg(j) && j.signals[Signal::Contact.index()].is_some());
+            let femur = map
+                .joints
+                .iter()
+                .enumerate()
+                .find(|(_, j)| on_leg(j) && j.role == Some(JointRole::Femur));
+            for (found, signal, slot) in [(contact, Signal::Contact, 1), (femur, Signal::Load, 0)] {
+                let Some((joint, _)) = found else { continue };
+                stance_of_joint[joint][slot] = stance.len();
+                stance.push(StanceProfile {
+                    leg,
+                    joint,
+                    signal,
+                    offset_deg: l.offset_deg,
+                    sums: vec![(0.0, 0); bins],
+                });
+            }
+        }
         Ok(Self {
+            stance_of_joint,
+            stance,
             phase: RecoveredPhase::new(map.reference.phase.clone()),
             binner,
             reference_samples: 0,
@@ -201,16 +401,35 @@ impl Replay {
     /// Push one reading (file order). Closed cycles are handed to `on_cycle`.
     pub fn push(&mut self, r: &Reading, on_cycle: &mut impl FnMut(ReplayCycle)) {
         let first = *self.first_time_s.get_or_insert(r.time_s);
-        let joint = &self.map.joints[r.joint];
+        let (joint_leg, joint_role) = {
+            let j = &self.map.joints[r.joint];
+            (j.leg, j.role)
+        };
         if r.joint == self.map.reference.joint && r.signal == self.map.reference.signal {
             self.reference_samples += 1;
             self.phase.push(r.time_s, r.value);
         }
+        let stance_slot = match r.signal {
+            Signal::Load => self.stance_of_joint[r.joint][0],
+            Signal::Contact => self.stance_of_joint[r.joint][1],
+            _ => usize::MAX,
+        };
+        if stance_slot != usize::MAX && r.value.is_finite() {
+            // A contact signal counts as on the ground where it is above zero (the map's
+            // `zero` sets a force sensor's threshold), so the profile is the share of samples
+            // on the ground: its mid-level crossing is the median touchdown and lift-off over
+            // the cycles, whatever the force's shape.
+            let v = match r.signal {
+                Signal::Contact => f64::from(u8::from(r.value > 0.0)),
+                _ => r.value,
+            };
+            self.hold(r.time_s, v, Profiled::Stance(stance_slot));
+        }
         if r.signal == Signal::Load {
-            if let Some(role) = joint.role {
+            if let Some(role) = joint_role {
                 let s = ServoSample {
                     time_s: r.time_s,
-                    leg: joint.leg as u8,
+                    leg: joint_leg as u8,
                     joint: role,
                     load_nm: r.value,
                     position_rad: f64::NAN,
@@ -223,13 +442,18 @@ impl Replay {
                 if r.time_s - first <= PLOT_TIME_WINDOW_S {
                     self.plots[p].plot.time_series.push((r.time_s, r.value));
                 }
-                if self.plot_ring.len() == PLOT_RING {
-                    self.plot_ring.pop_front();
-                }
-                self.plot_ring.push_back((r.time_s, r.value, p));
+                self.hold(r.time_s, r.value, Profiled::Plot(p));
             }
         }
         self.drain(on_cycle);
+    }
+
+    /// Hold a sample for the phase plot or a stance profile until its cycle closes.
+    fn hold(&mut self, time_s: f64, value: f64, to: Profiled) {
+        if self.plot_ring.len() == PLOT_RING {
+            self.plot_ring.pop_front();
+        }
+        self.plot_ring.push_back((time_s, value, to));
     }
 
     fn drain(&mut self, on_cycle: &mut impl FnMut(ReplayCycle)) {
@@ -248,11 +472,23 @@ impl Replay {
     }
 
     fn phase_plot(&mut self, c: &ClosedCycle) {
-        while let Some(&(t, load, p)) = self.plot_ring.front() {
+        while let Some(&(t, load, to)) = self.plot_ring.front() {
             if t >= c.end_s {
                 break;
             }
             self.plot_ring.pop_front();
+            let p = match to {
+                Profiled::Plot(p) => p,
+                Profiled::Stance(i) => {
+                    let st = &mut self.stance[i];
+                    if let Some(lp) = c.phase_of(t).and_then(|ph| ph.leg_phase(st.offset_deg)) {
+                        let bin = ((lp.deg() / STANCE_BIN_DEG) as usize).min(st.sums.len() - 1);
+                        st.sums[bin].0 += load;
+                        st.sums[bin].1 += 1;
+                    }
+                    continue;
+                }
+            };
             let Some(leg_phase) = c
                 .phase_of(t)
                 .and_then(|ph| ph.leg_phase(self.plots[p].offset_deg))
@@ -331,6 +567,25 @@ impl Replay {
             cycles: self.cycles,
             periods: stats,
             reports: self.reports,
+            sections: self
+                .map
+                .legs
+                .iter()
+                .map(|l| NamedSections {
+                    leg: l.name.clone(),
+                    sections: l.sections,
+                })
+                .collect(),
+            stance: {
+                // Profiles are in leg order, each leg's contact before its load.
+                let mut per_leg: Vec<Option<StanceEstimate>> = vec![None; self.map.legs.len()];
+                for p in &self.stance {
+                    if per_leg[p.leg].is_none() {
+                        per_leg[p.leg] = p.estimate(&self.map);
+                    }
+                }
+                per_leg
+            },
         };
         let joints = self
             .plots

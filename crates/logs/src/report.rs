@@ -106,7 +106,7 @@ pub fn write_text(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::i
         )?,
         None => writeln!(
             w,
-            "cycle {:<6} (skipped over a gap: no reference cycle)",
+            "cycle {:<6} (no reference cycle: rejected or lost in a gap; values only from sections that fell in its neighbours)",
             k.cycle
         )?,
     }
@@ -163,10 +163,13 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
     let p = &s.phase;
     writeln!(
         w,
-        "reference       {} samples; {} cycles accepted, {} rejected, {} restarts after gaps; skipped {} duplicate, {} spikes, {} late",
+        "reference       {} samples; {} cycles accepted, {} rejected ({} outside the period bounds, {} period jumps, {} lopsided or missing sweeps), {} restarts after gaps; skipped {} duplicate, {} spikes, {} late",
         s.reference_samples,
         p.cycles_closed,
         p.cycles_rejected,
+        p.rejected_period_bounds,
+        p.rejected_period_jump,
+        p.rejected_asymmetric + p.rejected_no_sweep,
         p.restarts,
         p.duplicate,
         p.spikes,
@@ -194,6 +197,45 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
         b.rejected.duplicate,
         b.rejected.out_of_order
     )?;
+    let few = &b.too_few_samples;
+    writeln!(
+        w,
+        "too few samples {} leg cycles without slippage, {} without sinkage, {} without resistance (their joint had samples, but too few in a section)",
+        few.slippage, few.sinkage, few.resistance
+    )?;
+    let sections: Vec<String> = s
+        .sections
+        .iter()
+        .map(|n| {
+            format!(
+                "{} lift-off {:.1}°, touchdown {:.1}° (stance {:.0} %)",
+                n.leg,
+                n.sections.lift_off_wrapped_deg(),
+                n.sections.touchdown_deg.rem_euclid(360.0),
+                100.0 * n.sections.stance_share()
+            )
+        })
+        .collect();
+    writeln!(w, "sections        {}", sections.join("; "))?;
+    let found: Vec<String> = s
+        .sections
+        .iter()
+        .zip(&s.stance)
+        .map(|(n, e)| match e {
+            Some(e) => format!(
+                "{} lift-off {:.1}°, touchdown {:.1}° (stance {:.0} %, from {} {}, {:.0} % of its variance)",
+                e.leg,
+                e.lift_off_deg,
+                e.touchdown_deg,
+                100.0 * e.stance_share,
+                e.joint,
+                e.signal.name(),
+                100.0 * e.explained
+            ),
+            None => format!("{} —", n.leg),
+        })
+        .collect();
+    writeln!(w, "stance in log   {}", found.join("; "))?;
     Ok(())
 }
 

@@ -8,13 +8,21 @@
 //! `φ(t) = ln(1 + a t) / (a T₀)` (`t / T₀` without drift) and cycle `k` starts at
 //! `t_k = (e^{a T₀ k} − 1) / a` ([`SynthLog::cycle_start_s`]).
 //!
-//! Signals of each leg, with ψ the leg's own phase in turns (φ + offset):
+//! Signals of each leg, with ψ the leg's own phase in turns (φ + offset), and
+//! `σ = (ψ − lift_off) mod 1` the step phase from the foot's lift-off (default lift-off 0,
+//! stance share ½: the paper's sections):
 //! * hip position `−A cos 2πψ` rad (minimum at ψ = 0: the cycle start; the forward sweep
 //!   increases it), plus Gaussian noise;
-//! * hip load (coxa role) `+0.4` N·m in swing (ψ mod 1 < ½), `−1.2` N·m in support: so
-//!   resistance 0.4 N·m and slippage 1/1.2 = 0.833 (N·m)⁻¹;
-//! * knee load (femur role) `0.8` N·m in lift (< ¼), `2.0` N·m after: sinkage 2.0 N·m;
-//! * abduction load 0.1 N·m (role ignored); loads get Gaussian noise too.
+//! * hip load (coxa role) `+0.4` N·m in swing (σ < 1 − stance share), `−1.2` N·m in support:
+//!   so resistance 0.4 N·m and slippage 1/1.2 = 0.833 (N·m)⁻¹;
+//! * knee load (femur role) `0.8` N·m in lift (the swing's first half), `2.0` N·m after:
+//!   sinkage 2.0 N·m;
+//! * abduction load 0.1 N·m (role ignored); loads get Gaussian noise too;
+//! * with [`SynthConfig::contact_columns`], a foot contact flag per leg (`<leg>_contact`: 1 in
+//!   support, 0 in swing), for stance detection.
+//!
+//! The four load levels are [`SynthLoads`], so that logs of different "terrains" differ in
+//! known ways.
 //!
 //! Messiness, all optional: timestamp jitter, sample-and-hold (values update at
 //! `servo_rate_hz` and repeat in between), rows dropped, rows duplicated, NaN cells, and a
@@ -30,6 +38,31 @@ pub const TRUE_RESISTANCE_NM: f64 = 0.4;
 pub const TRUE_SUPPORT_LOAD_NM: f64 = 1.2;
 /// Sinkage of the generated loads, N·m.
 pub const TRUE_SINKAGE_NM: f64 = 2.0;
+
+/// The load levels of the generated log, N·m (see the [module documentation](self)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SynthLoads {
+    /// Hip load in swing (the resistance).
+    pub resistance_nm: f64,
+    /// Hip load magnitude in support (slippage is its inverse); the hip pushes back, so the
+    /// signed load is negative.
+    pub support_nm: f64,
+    /// Knee load in lift.
+    pub lift_nm: f64,
+    /// Knee load in lower and support (the sinkage).
+    pub sinkage_nm: f64,
+}
+
+impl Default for SynthLoads {
+    fn default() -> Self {
+        Self {
+            resistance_nm: TRUE_RESISTANCE_NM,
+            support_nm: TRUE_SUPPORT_LOAD_NM,
+            lift_nm: 0.8,
+            sinkage_nm: TRUE_SINKAGE_NM,
+        }
+    }
+}
 
 /// What to generate.
 #[derive(Clone, Debug, PartialEq)]
@@ -64,6 +97,15 @@ pub struct SynthConfig {
     pub gap_s: f64,
     /// Seed of the noise and the messiness.
     pub seed: u64,
+    /// Where the foot lifts off in the leg's phase, turns (−0.25: a quarter cycle before the
+    /// hip's turning point).
+    pub lift_off_turns: f64,
+    /// Share of the cycle the foot is on the ground (0–1, exclusive).
+    pub stance_share: f64,
+    /// The load levels.
+    pub loads: SynthLoads,
+    /// Write a `<leg>_contact` column per leg (1 in support, 0 in swing).
+    pub contact_columns: bool,
 }
 
 impl Default for SynthConfig {
@@ -85,6 +127,34 @@ impl Default for SynthConfig {
             gap_every_s: 0.0,
             gap_s: 0.0,
             seed: 1,
+            lift_off_turns: 0.0,
+            stance_share: 0.5,
+            loads: SynthLoads::default(),
+            contact_columns: false,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// A trot like a real quadruped's log: 3.3 Hz, a logger at 820 rows/s over servos that
+    /// update at 50 Hz (sample-and-hold), current-like load noise (0.15 N·m), position noise,
+    /// timestamp jitter; the foot lifts off a quarter cycle before the hip's turning point
+    /// and is on the ground 60 % of the cycle; contact columns; 40 s.
+    pub fn fast_trot(seed: u64) -> Self {
+        Self {
+            duration_s: 40.0,
+            rate_hz: 820.0,
+            period_s: 1.0 / 3.3,
+            amplitude_rad: 0.25,
+            position_noise_rad: 0.002,
+            load_noise_nm: 0.15,
+            jitter_frac: 0.2,
+            servo_rate_hz: Some(50.0),
+            lift_off_turns: -0.25,
+            stance_share: 0.6,
+            contact_columns: true,
+            seed,
+            ..Self::default()
         }
     }
 }
@@ -102,8 +172,8 @@ pub struct SynthLog {
     held: Vec<(f64, String)>,
 }
 
-/// Columns per leg: abd load, hip load, hip position, knee load.
-const PER_LEG: usize = 4;
+/// Columns per leg: abd load, hip load, hip position, knee load, contact.
+const PER_LEG: usize = 5;
 
 impl SynthLog {
     /// A generator for `cfg`.
@@ -121,15 +191,33 @@ impl SynthLog {
         }
     }
 
-    /// The header line's columns.
+    /// The header line's columns (without contact columns).
     pub fn columns() -> Vec<String> {
+        Self::columns_with(false)
+    }
+
+    /// The header line's columns, with or without the contact columns.
+    pub fn columns_with(contact: bool) -> Vec<String> {
         let mut c = vec!["time_s".to_string()];
         for (leg, _) in LEGS {
-            for s in ["abd_load", "hip_load", "hip_position", "knee_load"] {
-                c.push(format!("{leg}_{s}"));
+            for s in [
+                "abd_load",
+                "hip_load",
+                "hip_position",
+                "knee_load",
+                "contact",
+            ] {
+                if s != "contact" || contact {
+                    c.push(format!("{leg}_{s}"));
+                }
             }
         }
         c
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SynthConfig {
+        &self.cfg
     }
 
     fn drift_rate(&self) -> f64 {
@@ -197,22 +285,35 @@ impl SynthLog {
         let phi = self.phase_turns(t);
         let mut line = String::with_capacity(256);
         let _ = write!(line, "{t:.6}");
+        let l = self.cfg.loads;
+        let swing = 1.0 - self.cfg.stance_share;
         for (li, (_, offset)) in LEGS.iter().enumerate() {
             let psi = (phi + offset).rem_euclid(1.0);
-            let hip = if psi < 0.5 {
-                TRUE_RESISTANCE_NM
+            let sigma = (psi - self.cfg.lift_off_turns).rem_euclid(1.0);
+            let in_swing = sigma < swing;
+            let hip = if in_swing {
+                l.resistance_nm
             } else {
-                -TRUE_SUPPORT_LOAD_NM
+                -l.support_nm
             };
-            let knee = if psi < 0.25 { 0.8 } else { TRUE_SINKAGE_NM };
+            let knee = if sigma < 0.5 * swing {
+                l.lift_nm
+            } else {
+                l.sinkage_nm
+            };
             let pos = -self.cfg.amplitude_rad * (std::f64::consts::TAU * psi).cos();
+            let contact = if in_swing { 0.0 } else { 1.0 };
             let values = [
                 (0.1, self.cfg.load_noise_nm, 4),
                 (hip, self.cfg.load_noise_nm, 4),
                 (pos, self.cfg.position_noise_rad, 5),
                 (knee, self.cfg.load_noise_nm, 4),
+                (contact, 0.0, 0),
             ];
             for (si, (v, sd, digits)) in values.into_iter().enumerate() {
+                if si == 4 && !self.cfg.contact_columns {
+                    continue;
+                }
                 let slot = li * PER_LEG + si;
                 let due = match self.cfg.servo_rate_hz {
                     Some(r) if r > 0.0 => t >= self.held[slot].0,
@@ -258,8 +359,11 @@ impl Read for SynthLog {
             self.pos = 0;
             if !self.header_done {
                 self.header_done = true;
-                self.buf
-                    .extend_from_slice(Self::columns().join(",").as_bytes());
+                self.buf.extend_from_slice(
+                    Self::columns_with(self.cfg.contact_columns)
+                        .join(",")
+                        .as_bytes(),
+                );
                 self.buf.push(b'\n');
             } else if self.row < self.rows {
                 self.next_row();

@@ -1,5 +1,6 @@
 //! Write telemetry as a long-format CSV log (`time_s,joint,kind,value`), as
-//! `terrastride walk --csv` does, readable with the built-in PhantomX map.
+//! `terrastride walk --csv` does, readable with the built-in PhantomX map: servo loads and
+//! positions, goals, and (from a simulator's ground truth) each foot's normal force.
 //!
 //! Precision: times with 6 decimals (1 µs), loads and angles with 6 decimals (10⁻⁶ N·m,
 //! 10⁻⁶ rad). The rounding error of a value is at most half of that, far below one AX-12A
@@ -57,6 +58,17 @@ impl<W: Write> LongCsvWriter<W> {
                 writeln!(self.out, "{time_s:.6},{j},goal,{:.6}", g[role.index()])?;
                 self.rows += 1;
             }
+        }
+        Ok(())
+    }
+
+    /// Each foot's normal ground force at `time_s`, N, in leg order: a `<leg>_foot,contact`
+    /// row per leg (the built-in PhantomX map reads it as the leg's stance signal).
+    pub fn feet(&mut self, time_s: f64, normal_forces_n: &[f64]) -> std::io::Result<()> {
+        for (leg, f) in normal_forces_n.iter().enumerate() {
+            let name = self.legs.get(leg).map_or("?", String::as_str);
+            writeln!(self.out, "{time_s:.6},{name}_foot,contact,{f:.4}")?;
+            self.rows += 1;
         }
         Ok(())
     }

@@ -432,7 +432,14 @@ fn builtin_phantomx_map_agrees_with_the_robot_description() {
         assert_eq!(m.name, r.name);
         assert_eq!(m.offset_deg, 180.0 * f64::from(r.tripod_group));
     }
-    assert_eq!(map.joints.len(), 18);
+    // 18 servos with a role, and a foot per leg carrying its normal force as the contact.
+    assert_eq!(map.joints.len(), 24);
+    assert_eq!(map.joints.iter().filter(|j| j.role.is_some()).count(), 18);
+    for (leg, l) in map.legs.iter().enumerate() {
+        let foot = map.joint_named(&format!("{}_foot", l.name)).unwrap();
+        assert_eq!(map.joints[foot].leg, leg);
+        assert!(map.joints[foot].signals[terrastride_logs::map::Signal::Contact.index()].is_some());
+    }
     assert_eq!(map.joints[map.reference.joint].name, "LF_coxa");
     let q = RobotMap::quadruped();
     assert_eq!((q.legs.len(), q.joints.len()), (4, 12));
