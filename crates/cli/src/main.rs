@@ -5,6 +5,7 @@ use std::io::Write;
 
 use clap::{Parser, Subcommand};
 
+mod compare;
 #[cfg(unix)]
 mod emulate;
 mod experiments;
@@ -82,6 +83,11 @@ enum Command {
     /// pipeline, checked bit for bit; or a robot's own CSV log (with a robot map): per-cycle slippage, sinkage and
     /// resistance per leg and robot, cycle periods, gait-phase plots.
     Replay(replay::ReplayArgs),
+    /// Compare runs: is this ground different? Replays each log (CSV with a robot map, or
+    /// terrastride's MCAP), summarises slippage, sinkage and resistance over the run, and
+    /// tests every pair (Welch's t-test per characteristic) with a distance matrix (text,
+    /// JSON, a heat map with --out). --halves compares each run's two halves too.
+    Compare(compare::CompareArgs),
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
     /// the characteristics of every gait cycle.
     Walk(walk::WalkArgs),
@@ -101,6 +107,7 @@ fn main() -> std::process::ExitCode {
         Command::Emulate(args) => emulate::run(&args),
         Command::Walk(args) => walk::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Compare(args) => compare::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -16,6 +16,7 @@ use plotters::prelude::*;
 use terrastride_core::phase::{LegSections, Section};
 
 use crate::replay::{PLOT_BIN_DEG, PhasePlotData};
+use crate::runs::Comparison;
 
 /// Image size, pixels.
 pub const PLOT_SIZE: (u32, u32) = (1100, 850);
@@ -110,6 +111,18 @@ pub fn padded_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 
 /// Write the plot as SVG to `svg` and PNG to `png`.
 pub fn write_phase_plots(data: &PhasePlotData, svg: &Path, png: &Path) -> Result<(), PlotError> {
+    write_figure(PLOT_SIZE, svg, png, |a| draw(a, data), |a| draw(a, data))
+}
+
+/// Draw a figure twice, as SVG to `svg` and as PNG (RGB) to `png`, `size` pixels; the two
+/// closures draw the same thing on each backend.
+pub fn write_figure(
+    size: (u32, u32),
+    svg: &Path,
+    png: &Path,
+    draw_svg: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> Result<(), DrawError>,
+    draw_png: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<(), DrawError>,
+) -> Result<(), PlotError> {
     let err = |p: &Path| {
         let path = p.display().to_string();
         move |source: PlotFailure| PlotError {
@@ -119,16 +132,16 @@ pub fn write_phase_plots(data: &PhasePlotData, svg: &Path, png: &Path) -> Result
     };
     register_fonts().map_err(err(svg))?;
     {
-        let root = SVGBackend::new(svg, PLOT_SIZE).into_drawing_area();
-        draw(&root, data)
+        let root = SVGBackend::new(svg, size).into_drawing_area();
+        draw_svg(&root)
             .and_then(|()| root.present().map_err(draw_error))
             .map_err(|e| err(svg)(PlotFailure::Draw(e)))?;
     }
-    let (w, h) = PLOT_SIZE;
+    let (w, h) = size;
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, PLOT_SIZE).into_drawing_area();
-        draw(&root, data)
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        draw_png(&root)
             .and_then(|()| root.present().map_err(draw_error))
             .map_err(|e| err(png)(PlotFailure::Draw(e)))?;
     }
@@ -140,6 +153,106 @@ pub fn write_phase_plots(data: &PhasePlotData, svg: &Path, png: &Path) -> Result
         .and_then(|mut wr| wr.write_image_data(&buf))
         .map_err(|e| err(png)(PlotFailure::Png(e)))?;
     Ok(())
+}
+
+/// Write the distance matrix of a [`Comparison`] as a heat map (SVG and PNG): a cell per pair
+/// of runs, darker for runs farther apart, the distance written in it, and a cross on pairs
+/// that differ significantly.
+pub fn write_distance_heatmap(cmp: &Comparison, svg: &Path, png: &Path) -> Result<(), PlotError> {
+    let n = cmp.runs.len().max(1) as u32;
+    let side = (160 + 90 * n).clamp(420, 1400);
+    let size = (side + 280, side);
+    write_figure(
+        size,
+        svg,
+        png,
+        |a| draw_heatmap(a, cmp),
+        |a| draw_heatmap(a, cmp),
+    )
+}
+
+fn draw_heatmap<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    cmp: &Comparison,
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(draw_error)?;
+    let n = cmp.runs.len();
+    let max = cmp
+        .distance
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|d| d.is_finite())
+        .fold(0.0f64, f64::max)
+        .max(1e-12);
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "distance between runs (√Σ Cohen's d², robot level)",
+            ("sans-serif", 20),
+        )
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(260)
+        .build_cartesian_2d(0.0..n as f64, 0.0..n as f64)
+        .map_err(draw_error)?;
+    // Rows are named "[i] file", columns by their index only (names would overlap).
+    let index_at = |v: f64| {
+        let i = v.floor() as usize;
+        ((v - i as f64 - 0.5).abs() < 1e-6 && i < n).then_some(i)
+    };
+    let column = |v: &f64| index_at(*v).map_or(String::new(), |i| format!("[{i}]"));
+    let row = |v: &f64| {
+        index_at(n as f64 - v).map_or(String::new(), |i| format!("[{i}] {}", short(&cmp.runs[i])))
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(2 * n + 1)
+        .y_labels(2 * n + 1)
+        .x_label_formatter(&column)
+        .y_label_formatter(&row)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(draw_error)?;
+    for (a, row) in cmp.distance.iter().enumerate() {
+        for (b, &d) in row.iter().enumerate() {
+            let (x, y) = (b as f64, (n - 1 - a) as f64);
+            let shade = if d.is_finite() { d / max } else { 0.0 };
+            let base = PALETTE[2];
+            let mix = |c: u8| (255.0 - shade * (255.0 - f64::from(c))) as u8;
+            let colour = RGBColor(mix(base.0), mix(base.1), mix(base.2));
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x, y), (x + 1.0, y + 1.0)],
+                    colour.filled(),
+                )))
+                .map_err(draw_error)?;
+            let differ = cmp.pair(a, b).is_some_and(|p| p.differ) && a != b;
+            let text = if d.is_finite() {
+                format!("{d:.2}{}", if differ { " ×" } else { "" })
+            } else {
+                "—".into()
+            };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    text,
+                    (x + 0.3, y + 0.55),
+                    ("sans-serif", 15),
+                )))
+                .map_err(draw_error)?;
+        }
+    }
+    Ok(())
+}
+
+/// A file name without its directory, for axis labels.
+fn short(run: &str) -> String {
+    Path::new(run)
+        .file_name()
+        .map_or(run.to_string(), |f| f.to_string_lossy().into_owned())
 }
 
 /// Axis range of plotted loads: 8 % padding.

@@ -31,6 +31,7 @@ use terrastride_core::telemetry::{JointRole, ServoSample};
 
 use crate::map::{RobotMap, Signal};
 use crate::reader::{CsvLog, LogError, ReadCounters, Reading};
+use crate::runs::{RunAccumulator, RunSummary};
 
 /// Points per plotted joint in the phase plot (reservoir sample).
 pub const PLOT_POINTS: usize = 4000;
@@ -108,6 +109,8 @@ pub struct ReplaySummary {
     pub periods: PeriodStats,
     /// Cycle reports emitted (including those without a reference cycle).
     pub reports: u64,
+    /// The run's mean of each characteristic with a 95 % interval, per leg and robot.
+    pub run: RunSummary,
     /// Per leg (map order): the sections the characteristics were binned with.
     pub sections: Vec<NamedSections>,
     /// Per leg (map order): where its foot was found to lift off and touch down, from its
@@ -315,6 +318,7 @@ pub struct Replay {
     stance_of_joint: Vec<[usize; 2]>,
     stance: Vec<StanceProfile>,
     plot_ring: VecDeque<(f64, f64, Profiled)>,
+    run: RunAccumulator,
     first_time_s: Option<f64>,
     rng: u64,
 }
@@ -382,6 +386,7 @@ impl Replay {
             }
         }
         Ok(Self {
+            run: RunAccumulator::new(map),
             stance_of_joint,
             stance,
             phase: RecoveredPhase::new(map.reference.phase.clone()),
@@ -463,10 +468,12 @@ impl Replay {
             for characteristics in self.binner.cycle_closed(&c) {
                 self.reports += 1;
                 let reference = (characteristics.cycle == c.index).then_some(c);
-                on_cycle(ReplayCycle {
+                let cycle = ReplayCycle {
                     reference,
                     characteristics,
-                });
+                };
+                self.run.push(&cycle);
+                on_cycle(cycle);
             }
         }
     }
@@ -567,6 +574,7 @@ impl Replay {
             cycles: self.cycles,
             periods: stats,
             reports: self.reports,
+            run: self.run.finish(),
             sections: self
                 .map
                 .legs

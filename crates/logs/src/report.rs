@@ -16,6 +16,7 @@ use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 
 use crate::map::{Format, RobotMap};
 use crate::replay::{ReplayCycle, ReplaySummary};
+use crate::runs::{RunStat, RunSummary};
 
 /// Header of `cycles.csv`.
 pub fn csv_header() -> String {
@@ -197,6 +198,7 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
         b.rejected.duplicate,
         b.rejected.out_of_order
     )?;
+    write_run_text(w, &s.run)?;
     let few = &b.too_few_samples;
     writeln!(
         w,
@@ -283,4 +285,47 @@ impl<W: Write> JsonStream<W> {
         self.out.flush()?;
         Ok(self.out)
     }
+}
+
+fn fmt_run(v: &Option<RunStat>) -> String {
+    match v {
+        Some(r) => format!(
+            "{:.4} [{:.4}, {:.4}] {} cycles",
+            r.mean, r.ci95_lo, r.ci95_hi, r.cycles
+        ),
+        None => "—".into(),
+    }
+}
+
+/// The run summary as text: a line per scope (robot, then each leg), each characteristic's
+/// mean over the cycles with its 95 % interval and cycle count.
+pub fn write_run_text(w: &mut impl Write, r: &RunSummary) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "run ({} cycles)  mean over cycles [95 % interval]: slippage (1/(N·m)), sinkage (N·m), resistance (N·m)",
+        r.cycles
+    )?;
+    let p = &r.robot_partial_cycles;
+    writeln!(
+        w,
+        "  {:<10} {} | {} | {}   (every leg; left out for a missing leg: {}, {}, {})",
+        "robot",
+        fmt_run(&r.robot.slippage),
+        fmt_run(&r.robot.sinkage),
+        fmt_run(&r.robot.resistance),
+        p.slippage,
+        p.sinkage,
+        p.resistance
+    )?;
+    for l in &r.legs {
+        writeln!(
+            w,
+            "  {:<10} {} | {} | {}",
+            l.leg,
+            fmt_run(&l.values.slippage),
+            fmt_run(&l.values.sinkage),
+            fmt_run(&l.values.resistance)
+        )?;
+    }
+    Ok(())
 }

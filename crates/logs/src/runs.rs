@@ -47,7 +47,7 @@
 
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
-use terrastride_core::binner::{RunningStats, t975};
+use terrastride_core::binner::{CycleCharacteristics, RunningStats, t975};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 
 use crate::map::RobotMap;
@@ -129,23 +129,32 @@ pub struct RunAccumulator {
 impl RunAccumulator {
     /// An accumulator for logs described by `map`.
     pub fn new(map: &RobotMap) -> Self {
+        Self::for_legs(map.legs.iter().map(|l| l.name.clone()).collect())
+    }
+
+    /// An accumulator for a robot with these legs, in order.
+    pub fn for_legs(legs: Vec<String>) -> Self {
+        let n = legs.len();
         Self {
-            legs: map.legs.iter().map(|l| l.name.clone()).collect(),
+            legs,
             cycles: 0,
             robot: PerCharacteristic::default(),
             partial: PerCharacteristic::default(),
-            per_leg: vec![PerCharacteristic::default(); map.legs.len()],
+            per_leg: vec![PerCharacteristic::default(); n],
             values: PerCharacteristic::default(),
         }
     }
 
     /// Add one cycle (cycles without a reference cycle are not counted).
     pub fn push(&mut self, c: &ReplayCycle) {
-        if c.reference.is_none() {
-            return;
+        if c.reference.is_some() {
+            self.push_characteristics(&c.characteristics);
         }
+    }
+
+    /// Add one cycle's characteristics (from a replay or a recorded cycle record).
+    pub fn push_characteristics(&mut self, k: &CycleCharacteristics) {
         self.cycles += 1;
-        let k = &c.characteristics;
         for ch in Characteristic::ALL {
             if let Some(e) = k.robot.get(ch) {
                 if usize::from(e.legs) == self.legs.len() {

@@ -1,0 +1,294 @@
+//! `terrastride compare A B …`: is this ground different? Replays each log, summarises its
+//! characteristics over the run, and compares every pair (terrastride-logs' `runs`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use terrastride_core::characteristics::Characteristic;
+use terrastride_logs::overrides::MapSource;
+use terrastride_logs::replay::replay_csv;
+use terrastride_logs::runs::{Comparison, RunAccumulator, RunStat, RunSummary, compare};
+
+/// Compare runs.
+#[derive(clap::Args, Debug)]
+pub struct CompareArgs {
+    /// Two or more logs: `.csv` (read through --map) or `.mcap` (terrastride's own logs of
+    /// `adapt`, `characterise`, `walk`, `run` with --record).
+    #[arg(required = true, num_args = 1..)]
+    pub files: Vec<PathBuf>,
+    /// Robot map of the CSV logs (a TOML file, `builtin:phantomx` or `builtin:quadruped`).
+    #[arg(long, value_name = "MAP")]
+    pub map: Option<String>,
+    /// Also compare the first and the second half of each run (by cycles): a run whose halves
+    /// are as far apart as two runs are is not one ground.
+    #[arg(long)]
+    pub halves: bool,
+    /// Significance level of the test, before the Bonferroni correction over the
+    /// characteristics.
+    #[arg(long, default_value_t = 0.05, value_name = "ALPHA")]
+    pub alpha: f64,
+    /// Print JSON (runs, pairs, distance matrix) instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Write comparison.json, distance.csv and the heat map (distance.svg, distance.png)
+    /// into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// One run's characteristics, cycle by cycle, and its summary.
+struct Run {
+    name: String,
+    cycles: Vec<terrastride_core::binner::CycleCharacteristics>,
+    legs: Vec<String>,
+}
+
+impl Run {
+    fn summary(&self, range: std::ops::Range<usize>) -> RunSummary {
+        let mut acc = RunAccumulator::for_legs(self.legs.clone());
+        for c in &self.cycles[range] {
+            acc.push_characteristics(c);
+        }
+        acc.finish()
+    }
+}
+
+fn read_run(file: &Path, map: Option<&str>) -> anyhow::Result<Run> {
+    let name = file.display().to_string();
+    let ext = file
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("csv") => {
+            let Some(map) = map else {
+                bail!("{name}: a CSV log needs --map MAP.toml (or builtin:phantomx)");
+            };
+            let source = match map.strip_prefix("builtin:") {
+                Some(b) => MapSource::builtin(b)
+                    .with_context(|| format!("no built-in map {b:?} (phantomx, quadruped)"))?,
+                None => MapSource::file(Path::new(map))?,
+            };
+            let map = source.resolve(&Default::default())?;
+            let input = std::fs::File::open(file).with_context(|| format!("cannot open {name}"))?;
+            let mut cycles = Vec::new();
+            let (summary, _) = replay_csv(
+                std::io::BufReader::with_capacity(1 << 16, input),
+                &name,
+                &map,
+                |c| {
+                    if c.reference.is_some() {
+                        cycles.push(c.characteristics);
+                    }
+                },
+            )?;
+            if summary.cycles.is_empty() {
+                bail!(
+                    "{name}: no gait cycle found (run `terrastride replay {name} --map …` for the likely cause)"
+                );
+            }
+            let legs = map.legs.iter().map(|l| l.name.clone()).collect();
+            Ok(Run { name, cycles, legs })
+        }
+        Some("mcap") => {
+            let (log, err) = terrastride_lab::record::read_log(file);
+            if let Some(e) = err {
+                return Err(
+                    anyhow::Error::from(e).context(format!("{name}: cannot compare a damaged log"))
+                );
+            }
+            let cycles: Vec<_> = log
+                .cycles
+                .into_iter()
+                .map(|(_, c)| c.characteristics)
+                .collect();
+            if cycles.is_empty() {
+                bail!("{name}: the log holds no cycle records");
+            }
+            let legs = terrastride_gait::robot::RobotDescription::phantomx()
+                .legs
+                .iter()
+                .map(|l| l.name.clone())
+                .collect();
+            Ok(Run { name, cycles, legs })
+        }
+        _ => bail!("{name}: unknown log type; compare reads .csv (with --map) and .mcap"),
+    }
+}
+
+/// Run the subcommand.
+pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
+    if !(args.alpha > 0.0 && args.alpha < 1.0) {
+        bail!("--alpha {}: must be in (0, 1)", args.alpha);
+    }
+    let mut runs: Vec<(String, RunSummary)> = Vec::new();
+    for f in &args.files {
+        let run = match read_run(f, args.map.as_deref()) {
+            Ok(r) => r,
+            Err(e) => {
+                if args.json {
+                    println!(
+                        "{}",
+                        serde_json::json!({ "error": { "message": format!("{e:#}") } })
+                    );
+                }
+                return Err(e);
+            }
+        };
+        let n = run.cycles.len();
+        if args.halves {
+            if n < 4 {
+                bail!("{}: {n} cycles: --halves needs at least 4", run.name);
+            }
+            runs.push((format!("{} (first half)", run.name), run.summary(0..n / 2)));
+            runs.push((format!("{} (second half)", run.name), run.summary(n / 2..n)));
+        } else {
+            runs.push((run.name.clone(), run.summary(0..n)));
+        }
+    }
+    if runs.len() < 2 {
+        bail!("compare needs two runs or more (or one with --halves)");
+    }
+    let cmp = compare(&runs, args.alpha);
+    let doc = serde_json::json!({
+        "runs": runs.iter().map(|(name, s)| serde_json::json!({ "name": name, "summary": s })).collect::<Vec<_>>(),
+        "comparison": cmp,
+    });
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let printed = if args.json {
+        writeln!(out, "{doc}")
+    } else {
+        write_text(&mut out, &runs, &cmp)
+    };
+    match printed {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+        r => r?,
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::write(dir.join("comparison.json"), format!("{doc:#}\n"))
+            .with_context(|| format!("cannot write {}", dir.join("comparison.json").display()))?;
+        let mut csv = String::from("run");
+        for r in &cmp.runs {
+            csv += &format!(",{}", csv_field(r));
+        }
+        csv.push('\n');
+        for (r, row) in cmp.runs.iter().zip(&cmp.distance) {
+            csv += &csv_field(r);
+            for d in row {
+                csv += &format!(",{d:.6}");
+            }
+            csv.push('\n');
+        }
+        std::fs::write(dir.join("distance.csv"), csv)
+            .with_context(|| format!("cannot write {}", dir.join("distance.csv").display()))?;
+        terrastride_logs::plot::write_distance_heatmap(
+            &cmp,
+            &dir.join("distance.svg"),
+            &dir.join("distance.png"),
+        )?;
+        if !args.json {
+            println!(
+                "wrote {} (comparison.json, distance.csv, distance.svg, distance.png)",
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn fmt_stat(v: &Option<RunStat>) -> String {
+    v.map_or("—".into(), |r| {
+        format!("{:.4} [{:.4}, {:.4}]", r.mean, r.ci95_lo, r.ci95_hi)
+    })
+}
+
+fn write_text(
+    out: &mut impl Write,
+    runs: &[(String, RunSummary)],
+    cmp: &Comparison,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "runs (robot level, mean over cycles [95 % interval]): slippage (1/(N·m)), sinkage (N·m), resistance (N·m)"
+    )?;
+    for (i, (name, s)) in runs.iter().enumerate() {
+        writeln!(
+            out,
+            "  [{i}] {name}: {} cycles; {} | {} | {}",
+            s.cycles,
+            fmt_stat(&s.robot.slippage),
+            fmt_stat(&s.robot.sinkage),
+            fmt_stat(&s.robot.resistance)
+        )?;
+    }
+    writeln!(
+        out,
+        "\ndistance (√Σ Cohen's d² over the characteristics; × = differ at α = {} after Bonferroni)",
+        cmp.alpha
+    )?;
+    write!(out, "      ")?;
+    for i in 0..cmp.runs.len() {
+        write!(out, "{:>9}", format!("[{i}]"))?;
+    }
+    writeln!(out)?;
+    for (a, row) in cmp.distance.iter().enumerate() {
+        write!(out, "  {:>4}", format!("[{a}]"))?;
+        for (b, d) in row.iter().enumerate() {
+            let mark = if cmp.pair(a, b).is_some_and(|p| p.differ) && a != b {
+                "×"
+            } else {
+                " "
+            };
+            write!(out, "{:>8.2}{mark}", d)?;
+        }
+        writeln!(out)?;
+    }
+    writeln!(
+        out,
+        "\npairs (Welch's t-test per characteristic: difference A − B, p)"
+    )?;
+    for p in &cmp.pairs {
+        let parts: Vec<String> = p
+            .differences
+            .iter()
+            .map(|d| {
+                let unit = if d.characteristic == Characteristic::Slippage {
+                    "1/(N·m)"
+                } else {
+                    "N·m"
+                };
+                format!(
+                    "{} {:+.4} {unit}, p = {:.2e}",
+                    d.characteristic.name(),
+                    d.difference,
+                    d.p_value
+                )
+            })
+            .collect();
+        writeln!(
+            out,
+            "  [{}] vs [{}]: {} (distance {:.2}); {}",
+            p.a,
+            p.b,
+            if p.differ {
+                "different"
+            } else {
+                "not told apart"
+            },
+            p.distance,
+            parts.join("; ")
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,143 @@
+//! `terrastride compare`: text, JSON, --halves, --out (JSON, CSV, heat map), and errors that
+//! leave stdout valid JSON.
+
+use std::path::{Path, PathBuf};
+
+use terrastride_logs::synth::{SynthConfig, SynthLoads, SynthLog};
+
+mod common;
+use common::terrastride;
+
+/// A directory of this test process for `name`'s files.
+fn tmp(name: &str) -> PathBuf {
+    let d = common::temp_file(name);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run_csv(dir: &Path, name: &str, loads: SynthLoads, seed: u64) -> String {
+    let cfg = SynthConfig {
+        duration_s: 30.0,
+        load_noise_nm: 0.3,
+        loads,
+        seed,
+        ..SynthConfig::default()
+    };
+    let mut s = String::new();
+    std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut s).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, s).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn compare_tells_a_different_ground_apart_in_text_json_and_files() {
+    let dir = tmp("ok");
+    let base = SynthLoads::default();
+    let slippery = SynthLoads {
+        support_nm: base.support_nm * 0.8,
+        ..base
+    };
+    let a = run_csv(&dir, "a.csv", base, 1);
+    let b = run_csv(&dir, "b.csv", base, 2);
+    let c = run_csv(&dir, "c.csv", slippery, 3);
+    let out = dir.join("out");
+    let o = terrastride(&[
+        "compare",
+        &a,
+        &b,
+        &c,
+        "--map",
+        "builtin:quadruped",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("[0] vs [1]: not told apart"), "{text}");
+    assert!(
+        text.contains("[0] vs [2]: different") && text.contains("[1] vs [2]: different"),
+        "{text}"
+    );
+    for f in [
+        "comparison.json",
+        "distance.csv",
+        "distance.svg",
+        "distance.png",
+    ] {
+        assert!(out.join(f).metadata().unwrap().len() > 100, "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("distance.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    // JSON: the same verdicts, and the run summaries with named legs.
+    let o = terrastride(&[
+        "compare",
+        &a,
+        &b,
+        &c,
+        "--map",
+        "builtin:quadruped",
+        "--json",
+    ]);
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let pairs = doc["comparison"]["pairs"].as_array().unwrap();
+    let differ: Vec<bool> = pairs
+        .iter()
+        .map(|p| p["differ"].as_bool().unwrap())
+        .collect();
+    assert_eq!(differ, [false, true, true]);
+    assert_eq!(doc["runs"][0]["summary"]["legs"][1]["leg"], "FR");
+    // --halves: one run's halves are not told apart, and count as two runs.
+    let o = terrastride(&[
+        "compare",
+        &a,
+        "--map",
+        "builtin:quadruped",
+        "--halves",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["comparison"]["runs"].as_array().unwrap().len(), 2);
+    assert_eq!(doc["comparison"]["pairs"][0]["differ"], false);
+}
+
+#[test]
+fn compare_errors_say_what_is_wrong_and_json_stays_valid() {
+    let dir = tmp("err");
+    let a = run_csv(&dir, "a.csv", SynthLoads::default(), 1);
+    // One run and no --halves.
+    let o = terrastride(&["compare", &a, "--map", "builtin:quadruped"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("two runs or more"));
+    // A CSV without a map, and an unknown extension.
+    let o = terrastride(&["compare", &a, &a]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("needs --map"));
+    let o = terrastride(&[
+        "compare",
+        &a,
+        "x.txt",
+        "--map",
+        "builtin:quadruped",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        doc["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("unknown log type")
+    );
+    // A log with no cycle says so.
+    let empty = dir.join("empty.csv");
+    std::fs::write(&empty, "time_s,FL_hip_load\n0,1\n").unwrap();
+    let o = terrastride(&[
+        "compare",
+        &a,
+        empty.to_str().unwrap(),
+        "--map",
+        "builtin:quadruped",
+    ]);
+    assert!(!o.status.success());
+}
