@@ -7,19 +7,24 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use terrastride_core::characteristics::Characteristic;
 use terrastride_logs::overrides::MapSource;
-use terrastride_logs::replay::replay_csv;
+use terrastride_logs::replay::{replay_bag, replay_csv};
 use terrastride_logs::runs::{Comparison, RunAccumulator, RunStat, RunSummary, compare};
 
 /// Compare runs.
 #[derive(clap::Args, Debug)]
 pub struct CompareArgs {
-    /// Two or more logs: `.csv` (read through --map) or `.mcap` (terrastride's own logs of
-    /// `adapt`, `characterise`, `walk`, `run` with --record).
+    /// Two or more logs: `.csv` and ROS 2 bags (a rosbag2 directory or its `.mcap`), read
+    /// through --map, or terrastride's own `.mcap` logs (`adapt`, `characterise`, `walk`,
+    /// `run` with --record).
     #[arg(required = true, num_args = 1..)]
     pub files: Vec<PathBuf>,
-    /// Robot map of the CSV logs (a TOML file, `builtin:phantomx` or `builtin:quadruped`).
+    /// Robot map of the CSV logs and ROS 2 bags (a TOML file, `builtin:phantomx` or
+    /// `builtin:quadruped`).
     #[arg(long, value_name = "MAP")]
     pub map: Option<String>,
+    /// The ROS 2 bags' `sensor_msgs/msg/JointState` topic (default: each bag's only one).
+    #[arg(long, value_name = "TOPIC")]
+    pub topic: Option<String>,
     /// Also compare the first and the second half of each run (by cycles): a run whose halves
     /// are as far apart as two runs are is not one ground.
     #[arg(long)]
@@ -54,16 +59,21 @@ impl Run {
     }
 }
 
-fn read_run(file: &Path, map: Option<&str>) -> anyhow::Result<Run> {
+fn read_run(file: &Path, map: Option<&str>, topic: Option<&str>) -> anyhow::Result<Run> {
     let name = file.display().to_string();
     let ext = file
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    match ext.as_deref() {
-        Some("csv") => {
+    let is_bag = file.is_dir()
+        || (ext.as_deref() == Some("mcap") && terrastride_logs::rosbag::is_ros2_mcap(file));
+    let kind = if is_bag { Some("bag") } else { ext.as_deref() };
+    match kind {
+        Some("csv" | "bag") => {
             let Some(map) = map else {
-                bail!("{name}: a CSV log needs --map MAP.toml (or builtin:phantomx)");
+                bail!(
+                    "{name}: a CSV log or a ROS 2 bag needs --map MAP.toml (or builtin:phantomx)"
+                );
             };
             let source = match map.strip_prefix("builtin:") {
                 Some(b) => MapSource::builtin(b)
@@ -71,18 +81,24 @@ fn read_run(file: &Path, map: Option<&str>) -> anyhow::Result<Run> {
                 None => MapSource::file(Path::new(map))?,
             };
             let map = source.resolve(&Default::default())?;
-            let input = std::fs::File::open(file).with_context(|| format!("cannot open {name}"))?;
             let mut cycles = Vec::new();
-            let (summary, _) = replay_csv(
-                std::io::BufReader::with_capacity(1 << 16, input),
-                &name,
-                &map,
-                |c| {
-                    if c.reference.is_some() {
-                        cycles.push(c.characteristics);
-                    }
-                },
-            )?;
+            let keep = |c: terrastride_logs::replay::ReplayCycle| {
+                if c.reference.is_some() {
+                    cycles.push(c.characteristics);
+                }
+            };
+            let (summary, _) = if is_bag {
+                replay_bag(file, &map, topic, keep)?
+            } else {
+                let input =
+                    std::fs::File::open(file).with_context(|| format!("cannot open {name}"))?;
+                replay_csv(
+                    std::io::BufReader::with_capacity(1 << 16, input),
+                    &name,
+                    &map,
+                    keep,
+                )?
+            };
             if summary.cycles.is_empty() {
                 bail!(
                     "{name}: no gait cycle found (run `terrastride replay {name} --map …` for the likely cause)"
@@ -113,7 +129,9 @@ fn read_run(file: &Path, map: Option<&str>) -> anyhow::Result<Run> {
                 .collect();
             Ok(Run { name, cycles, legs })
         }
-        _ => bail!("{name}: unknown log type; compare reads .csv (with --map) and .mcap"),
+        _ => bail!(
+            "{name}: unknown log type; compare reads .csv and ROS 2 bags (with --map) and terrastride's .mcap logs"
+        ),
     }
 }
 
@@ -124,7 +142,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
     }
     let mut runs: Vec<(String, RunSummary)> = Vec::new();
     for f in &args.files {
-        let run = match read_run(f, args.map.as_deref()) {
+        let run = match read_run(f, args.map.as_deref(), args.topic.as_deref()) {
             Ok(r) => r,
             Err(e) => {
                 if args.json {

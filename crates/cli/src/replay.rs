@@ -11,14 +11,15 @@ use anyhow::{Context, bail};
 use terrastride_core::phase::SweepDirection;
 use terrastride_logs::map::{RobotMap, Signal};
 use terrastride_logs::overrides::{MapOverrides, MapSource};
-use terrastride_logs::replay::{ReplaySummary, replay_csv};
+use terrastride_logs::replay::{PhasePlotData, ReplayCycle, ReplaySummary, replay_bag, replay_csv};
 use terrastride_logs::report;
 
 /// Replay a recorded log.
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
     /// The log: a `.mcap` file written by `terrastride adapt --record`, `characterise
-    /// --record` or `run --record`, or a `.csv` file (wide or long format, see docs/logs.md).
+    /// --record` or `run --record`; a ROS 2 bag (rosbag2 with MCAP storage: its directory or
+    /// its `.mcap`, with --map); or a `.csv` file (wide or long format, see docs/logs.md).
     pub file: PathBuf,
     /// Robot map TOML (columns, units, roles, reference joint), or `builtin:phantomx`,
     /// `builtin:quadruped`. Required for CSV logs.
@@ -54,6 +55,10 @@ pub struct ReplayArgs {
     /// with them.
     #[arg(long)]
     pub detect_stance: bool,
+    /// ROS 2 bag: the `sensor_msgs/msg/JointState` topic to read (default: the bag's only
+    /// one).
+    #[arg(long, value_name = "TOPIC")]
+    pub topic: Option<String>,
     /// CSV: write the map in use (with the changes above and any stance found) to this new
     /// TOML file, to give as --map next time.
     #[arg(long, value_name = "PATH")]
@@ -161,8 +166,19 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
+    let is_bag = args.file.is_dir()
+        || (ext.as_deref() == Some("mcap") && terrastride_logs::rosbag::is_ros2_mcap(&args.file));
+    if args.topic.is_some() && !is_bag {
+        bail!(
+            "--topic picks a ROS 2 bag's JointState topic; {} is not a ROS 2 bag",
+            args.file.display()
+        );
+    }
+    if is_bag {
+        return run_csv(args, LogKind::Bag);
+    }
     match ext.as_deref() {
-        Some("csv") => run_csv(args),
+        Some("csv") => run_csv(args, LogKind::Csv),
         Some("mcap") => {
             if let Some(opt) = args.csv_only_options() {
                 bail!(
@@ -172,7 +188,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             crate::experiments::replay_mcap(&args.file, args.json)
         }
         _ => bail!(
-            "{}: unknown log type; replay reads .mcap (from `adapt --record`, `characterise --record`) and .csv (with --map)",
+            "{}: unknown log type; replay reads .mcap (terrastride's own, from `adapt --record`, `characterise --record`, `run --record`; or a ROS 2 bag), a rosbag2 directory, and .csv (with --map)",
             args.file.display()
         ),
     }
@@ -185,20 +201,43 @@ fn create(dir: &Path, name: &str) -> anyhow::Result<BufWriter<File>> {
     })?))
 }
 
-fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
+/// A log read through a robot map.
+#[derive(Clone, Copy, PartialEq)]
+enum LogKind {
+    Csv,
+    Bag,
+}
+
+fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
     let Some(map) = &args.map else {
         bail!(
-            "{}: a CSV log needs --map MAP.toml (or builtin:phantomx) to say which column is which joint",
-            args.file.display()
+            "{}: a {} needs --map MAP.toml (or builtin:quadruped) to say which column or joint name is which joint",
+            args.file.display(),
+            if kind == LogKind::Csv {
+                "CSV log"
+            } else {
+                "ROS 2 bag"
+            }
         );
     };
     let source = map_source(map)?;
     let mut overrides = args.overrides();
     let mut map = source.resolve(&overrides)?;
     let file_name = args.file.display().to_string();
-    let open = || -> anyhow::Result<_> {
-        let input = File::open(&args.file).with_context(|| format!("cannot open {file_name}"))?;
-        Ok(std::io::BufReader::with_capacity(1 << 16, input))
+    let topic = args.topic.as_deref();
+    // One pass over the log through `map`, whatever its kind.
+    let replay_with = |map: &RobotMap,
+                       on_cycle: &mut dyn FnMut(ReplayCycle)|
+     -> anyhow::Result<(ReplaySummary, PhasePlotData)> {
+        Ok(match kind {
+            LogKind::Csv => {
+                let input =
+                    File::open(&args.file).with_context(|| format!("cannot open {file_name}"))?;
+                let input = std::io::BufReader::with_capacity(1 << 16, input);
+                replay_csv(input, &file_name, map, on_cycle)?
+            }
+            LogKind::Bag => replay_bag(&args.file, map, topic, on_cycle)?,
+        })
     };
     if let Some(path) = &args.write_map {
         if path.exists() {
@@ -211,11 +250,9 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     if args.detect_stance {
         // First pass: the stance profiles only (they depend on the phase and the offsets, not
         // on the sections).
-        let found = replay_csv(open()?, &file_name, &map, |_| {})
-            .map_err(anyhow::Error::from)
-            .and_then(|(summary, _)| {
-                nothing_usable(&file_name, &map, &summary).map(|()| summary.stance)
-            });
+        let found = replay_with(&map, &mut |_| {}).and_then(|(summary, _)| {
+            nothing_usable(&file_name, &map, &summary).map(|()| summary.stance)
+        });
         let found = match found {
             Ok(f) => f,
             Err(e) => {
@@ -273,7 +310,6 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     }
     let map = map;
-    let input = open()?;
     let mut files = match &args.out {
         Some(dir) => {
             std::fs::create_dir_all(dir)
@@ -294,7 +330,7 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     };
     let mut text_header = !args.json;
     let mut io_err: Option<std::io::Error> = None;
-    let replayed = replay_csv(input, &file_name, &map, |c| {
+    let replayed = replay_with(&map, &mut |c| {
         let mut step = || -> std::io::Result<()> {
             if let Some((csv, json)) = &mut files {
                 report::write_csv_rows(csv, &map, &c)?;
@@ -320,11 +356,9 @@ fn run_csv(args: &ReplayArgs) -> anyhow::Result<()> {
     // A replay that failed, or found nothing to characterise, is an error: with --json the
     // document on stdout is closed with an error object, never left cut off or passed off as
     // a result.
-    let checked = replayed
-        .map_err(anyhow::Error::from)
-        .and_then(|(summary, plot)| {
-            nothing_usable(&file_name, &map, &summary).map(|()| (summary, plot))
-        });
+    let checked = replayed.and_then(|(summary, plot)| {
+        nothing_usable(&file_name, &map, &summary).map(|()| (summary, plot))
+    });
     let (summary, plot) = match checked {
         Ok(r) => r,
         Err(e) => {

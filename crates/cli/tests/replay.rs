@@ -301,3 +301,55 @@ fn overrides_that_leave_no_cycle_or_name_nothing_are_errors_and_json_stays_valid
     let o = terrastride(&["replay", "x.mcap", "--offset", "FR=90"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("only CSV logs"));
 }
+
+#[test]
+fn a_ros2_bag_replays_and_compares_like_the_csv_of_the_same_samples() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../logs/tests/fixtures");
+    let bag = fixtures.join("trot_bag");
+    let csv = fixtures.join("trot_bag.csv");
+    let dir = tmp("bag");
+    let map = dir.join("quadruped-ns.toml");
+    let text = terrastride_logs::map::QUADRUPED_MAP_TOML
+        .replacen("column = \"time_s\"", "column = \"time_ns\"", 1)
+        .replacen("unit = \"s\"", "unit = \"ns\"", 1);
+    std::fs::write(&map, text).unwrap();
+    let (bag_s, csv_s, map_s) = (
+        bag.to_str().unwrap(),
+        csv.to_str().unwrap(),
+        map.to_str().unwrap(),
+    );
+    let from_bag = terrastride(&["replay", bag_s, "--map", map_s, "--json"]);
+    assert!(
+        from_bag.status.success(),
+        "{}",
+        String::from_utf8_lossy(&from_bag.stderr)
+    );
+    let from_csv = terrastride(&["replay", csv_s, "--map", map_s, "--json"]);
+    assert!(
+        from_csv.status.success(),
+        "{}",
+        String::from_utf8_lossy(&from_csv.stderr)
+    );
+    let (b, c) = (json_of(&from_bag), json_of(&from_csv));
+    assert!(b["cycles"].as_array().unwrap().len() >= 20);
+    assert_eq!(b["cycles"], c["cycles"]);
+    // compare: the bag and its CSV are the same run.
+    let o = terrastride(&["compare", bag_s, csv_s, "--map", map_s, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc = json_of(&o);
+    assert_eq!(
+        doc["comparison"]["pairs"][0]["distance"].as_f64(),
+        Some(0.0)
+    );
+    assert_eq!(doc["comparison"]["pairs"][0]["differ"], false);
+    // --topic: a topic that is not a JointState is named with the bag's topics; on a CSV
+    // it is refused.
+    let o = terrastride(&[
+        "replay", bag_s, "--map", map_s, "--topic", "/chatter", "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("/joint_states") && e.contains("/chatter"), "{e}");
+    let o = terrastride(&["replay", csv_s, "--map", map_s, "--topic", "/joint_states"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a ROS 2 bag"));
+}

@@ -14,6 +14,7 @@
 //! | [`overrides`] | command-line changes to a map (reference, period bounds, offsets, sections), and the changed map as TOML |
 //! | [`reader`] | the streaming CSV reader: wide and long, messy-log handling, errors with file:line:column |
 //! | [`replay`] | reader → `RecoveredPhase` → `PhaseBinner` → per-cycle characteristics, summary, plot data |
+//! | [`rosbag`] | ROS 2 bags (rosbag2 MCAP): `sensor_msgs/msg/JointState` in CDR, streamed into the same readings through the map |
 //! | [`runs`] | run summaries (mean of the cycle values with a 95 % interval, per leg and robot) and pairwise comparisons of runs (Welch's test, distance matrix) |
 //! | [`report`] | text, CSV and streamed JSON output of a replay |
 //! | [`plot`] | Figure-3-style plots (load vs time and vs gait phase), SVG and PNG |
@@ -80,6 +81,7 @@ pub mod plot;
 pub mod reader;
 pub mod replay;
 pub mod report;
+pub mod rosbag;
 pub mod runs;
 pub mod synth;
 pub mod writer;

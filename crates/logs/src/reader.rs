@@ -41,7 +41,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::map::{Conversion, Format, HeldRepeats, RobotMap, Signal};
+use crate::map::{Cleaning, Conversion, Format, HeldRepeats, RobotMap, Signal};
 
 /// One sample read from the log, in SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -605,18 +605,13 @@ impl<R: Read> CsvLog<R> {
 
     /// Held-repeat filter: whether to deliver `value` of `slot` at `time_s`.
     fn keep(&mut self, slot: usize, time_s: f64, value: f64) -> bool {
-        let (last, delivered) = self.last_value[slot];
-        if last == value {
-            self.counters.held_repeats += 1;
-            let c = &self.map.cleaning;
-            let copy = c.hold_s.is_none_or(|h| time_s - delivered < h);
-            if c.held_repeats == HeldRepeats::Drop && copy {
-                self.counters.held_repeats_dropped += 1;
-                return false;
-            }
-        }
-        self.last_value[slot] = (value, time_s);
-        true
+        held_repeat(
+            &mut self.last_value[slot],
+            &self.map.cleaning,
+            &mut self.counters,
+            time_s,
+            value,
+        )
     }
 
     fn convert(
@@ -719,9 +714,38 @@ impl<R: Read> CsvLog<R> {
     }
 
     fn note_name(&mut self, col: usize) {
-        if self.counters.unknown_names.len() < MAX_NAMES {
-            let n = String::from_utf8_lossy(&self.record[col]).into_owned();
-            self.counters.unknown_names.insert(n);
+        let n = String::from_utf8_lossy(&self.record[col]).into_owned();
+        self.counters.note_unknown_name(&n);
+    }
+}
+
+/// The held-repeat filter of one signal (`last`: its last delivered value and time): whether
+/// to deliver `value` at `time_s`, counting repeats and drops (the map's `[cleaning]`).
+pub(crate) fn held_repeat(
+    last: &mut (f64, f64),
+    c: &Cleaning,
+    counters: &mut ReadCounters,
+    time_s: f64,
+    value: f64,
+) -> bool {
+    let (previous, delivered) = *last;
+    if previous == value {
+        counters.held_repeats += 1;
+        let copy = c.hold_s.is_none_or(|h| time_s - delivered < h);
+        if c.held_repeats == HeldRepeats::Drop && copy {
+            counters.held_repeats_dropped += 1;
+            return false;
+        }
+    }
+    *last = (value, time_s);
+    true
+}
+
+impl ReadCounters {
+    /// List an unknown joint or kind name (at most 16 are kept).
+    pub fn note_unknown_name(&mut self, name: &str) {
+        if self.unknown_names.len() < MAX_NAMES {
+            self.unknown_names.insert(name.to_string());
         }
     }
 }

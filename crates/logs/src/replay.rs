@@ -31,6 +31,7 @@ use terrastride_core::telemetry::{JointRole, ServoSample};
 
 use crate::map::{RobotMap, Signal};
 use crate::reader::{CsvLog, LogError, ReadCounters, Reading};
+use crate::rosbag::{BagError, BagLog};
 use crate::runs::{RunAccumulator, RunSummary};
 
 /// Points per plotted joint in the phase plot (reservoir sample).
@@ -65,6 +66,9 @@ pub enum ReplayError {
     /// The log.
     #[error(transparent)]
     Log(#[from] LogError),
+    /// The ROS 2 bag.
+    #[error(transparent)]
+    Bag(#[from] BagError),
     /// The map's binning configuration.
     #[error("map: {0}")]
     Binner(#[from] BinnerError),
@@ -648,6 +652,26 @@ pub fn replay_csv<R: Read>(
     let mut log = CsvLog::new(input, file, map)?;
     let mut replay = Replay::new(map)?;
     let mut row = Vec::with_capacity(map.joints.len() * 3);
+    while log.next_row(&mut row)? {
+        for r in &row {
+            replay.push(r, &mut on_cycle);
+        }
+    }
+    Ok(replay.finish(log.counters().clone(), &mut on_cycle))
+}
+
+/// Replay a ROS 2 bag ([`crate::rosbag`]): its `JointState` messages on `topic` (or its only
+/// JointState topic) through `map`, every closed cycle to `on_cycle`; the summary and the
+/// plot data. The same samples as a CSV give the same cycles.
+pub fn replay_bag(
+    path: &std::path::Path,
+    map: &RobotMap,
+    topic: Option<&str>,
+    mut on_cycle: impl FnMut(ReplayCycle),
+) -> Result<(ReplaySummary, PhasePlotData), ReplayError> {
+    let mut log = BagLog::open(path, map, topic)?;
+    let mut replay = Replay::new(map)?;
+    let mut row = Vec::with_capacity(map.joints.len() * 2);
     while log.next_row(&mut row)? {
         for r in &row {
             replay.push(r, &mut on_cycle);

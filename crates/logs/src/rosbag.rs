@@ -1,0 +1,682 @@
+//! ROS 2 bags: `sensor_msgs/msg/JointState` in a rosbag2 MCAP file, streamed into the same
+//! [`Reading`]s as a CSV log, through the same robot map.
+//!
+//! A rosbag2 bag is a directory (`metadata.yaml` and one or more `.mcap` files) or the
+//! `.mcap` file itself; its MCAP header's profile is `ros2`. [`BagLog`] reads it with the MCAP
+//! crate's streaming reader (one chunk in memory at a time, each chunk's CRC checked before any
+//! of its messages is used) and decodes each `JointState` message from CDR by hand
+//! ([`decode_joint_state`]: the message is five fields, and a CDR reader crate would bring
+//! a type system with it).
+//!
+//! * **Names**: a message's `name[i]` is a joint of the map (`[[joints]] name`); names the
+//!   map does not have are counted (`unknown_joint_rows`) and listed.
+//! * **Signals**: `position[i]` is the joint's `position` signal, `effort[i]` its `load`,
+//!   each through the map's conversion (ROS gives rad and N·m, so `unit = "rad"` and
+//!   `"N·m"`; a current in `effort` takes the torque constant as `scale`). `velocity` is not
+//!   used. A bag has no goals: the reference must be a `position` signal.
+//! * **Time**: the message's `header.stamp`, or its log time when the stamp is zero, in
+//!   integer nanoseconds, then seconds: so the same samples written as a CSV with a time
+//!   column in `ns` give the same readings, bit for bit. Time going back is handled as in a
+//!   CSV (`cleaning.max_backward_s`), and so are held repeats.
+//!
+//! Errors name the file, and the message's index and topic or the MCAP reader's finding.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+use crate::map::{RobotMap, Signal};
+use crate::reader::{ReadCounters, Reading, held_repeat};
+
+/// The ROS 2 type this module reads.
+pub const JOINT_STATE_TYPE: &str = "sensor_msgs/msg/JointState";
+
+/// Records larger than this are refused as damage (a JointState of 1 000 joints is 30 kB).
+const MAX_RECORD_BYTES: usize = 64 << 20;
+
+/// A decoded `sensor_msgs/msg/JointState`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointStateMsg {
+    /// `header.stamp`, ns since the epoch (or since the robot's clock started).
+    pub stamp_ns: i64,
+    /// `header.frame_id`.
+    pub frame_id: String,
+    /// Joint names.
+    pub name: Vec<String>,
+    /// Positions, rad (may be empty).
+    pub position: Vec<f64>,
+    /// Velocities, rad/s (may be empty).
+    pub velocity: Vec<f64>,
+    /// Efforts, N·m (may be empty).
+    pub effort: Vec<f64>,
+}
+
+/// A message that is not a valid CDR `JointState`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CdrError {
+    /// Fewer bytes than the field needs.
+    #[error("ends at byte {len}, a field needs {need} bytes from byte {at}")]
+    Truncated {
+        /// Where the field starts.
+        at: usize,
+        /// Bytes it needs.
+        need: usize,
+        /// The message's length.
+        len: usize,
+    },
+    /// Not a plain CDR encapsulation (`00 00` big-endian, `00 01` little-endian).
+    #[error("encapsulation {0:#06x} is not plain CDR")]
+    Encapsulation(u16),
+    /// A string without its terminating NUL, or not UTF-8.
+    #[error("the string at byte {0} is not NUL-terminated UTF-8")]
+    BadString(usize),
+    /// A sequence longer than the message could hold.
+    #[error("a sequence of {count} at byte {at} cannot fit in the message")]
+    TooLong {
+        /// Where its length is.
+        at: usize,
+        /// The length read.
+        count: u32,
+    },
+    /// `position`, `velocity` or `effort` neither empty nor as long as `name`.
+    #[error("{field} has {len} values for {names} names")]
+    Length {
+        /// Which field.
+        field: &'static str,
+        /// Its length.
+        len: usize,
+        /// Names.
+        names: usize,
+    },
+}
+
+struct Cdr<'a> {
+    data: &'a [u8],
+    pos: usize,
+    little: bool,
+}
+
+impl<'a> Cdr<'a> {
+    /// Alignment is counted from the end of the 4-byte encapsulation header.
+    fn align(&mut self, n: usize) {
+        let rel = self.pos - 4;
+        self.pos += (n - rel % n) % n;
+    }
+
+    fn take(&mut self, n: usize) -> Result<&'a [u8], CdrError> {
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
+        let Some(end) = end else {
+            return Err(CdrError::Truncated {
+                at: self.pos,
+                need: n,
+                len: self.data.len(),
+            });
+        };
+        let s = &self.data[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+
+    fn u32(&mut self) -> Result<u32, CdrError> {
+        self.align(4);
+        let b: [u8; 4] = self.take(4)?.try_into().unwrap_or([0; 4]);
+        Ok(if self.little {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        })
+    }
+
+    fn f64(&mut self) -> Result<f64, CdrError> {
+        let b: [u8; 8] = self.take(8)?.try_into().unwrap_or([0; 8]);
+        Ok(if self.little {
+            f64::from_le_bytes(b)
+        } else {
+            f64::from_be_bytes(b)
+        })
+    }
+
+    fn count(&mut self, element_bytes: usize) -> Result<usize, CdrError> {
+        let at = self.pos;
+        let count = self.u32()?;
+        let room = (self.data.len() - self.pos) / element_bytes.max(1);
+        if count as usize > room {
+            return Err(CdrError::TooLong { at, count });
+        }
+        Ok(count as usize)
+    }
+
+    fn string(&mut self) -> Result<String, CdrError> {
+        let at = self.pos;
+        let n = self.count(1)?;
+        let bytes = self.take(n)?;
+        match bytes.split_last() {
+            Some((0, text)) => std::str::from_utf8(text)
+                .map(str::to_string)
+                .map_err(|_| CdrError::BadString(at)),
+            _ => Err(CdrError::BadString(at)),
+        }
+    }
+
+    fn f64s(&mut self) -> Result<Vec<f64>, CdrError> {
+        let n = self.count(8)?;
+        if n > 0 {
+            self.align(8);
+        }
+        (0..n).map(|_| self.f64()).collect()
+    }
+}
+
+/// Decode a CDR-serialised `sensor_msgs/msg/JointState` (with its 4-byte encapsulation
+/// header), as ROS 2 writes it.
+pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
+    if data.len() < 4 {
+        return Err(CdrError::Truncated {
+            at: 0,
+            need: 4,
+            len: data.len(),
+        });
+    }
+    let kind = u16::from_be_bytes([data[0], data[1]]);
+    let little = match kind {
+        0x0000 => false,
+        0x0001 => true,
+        k => return Err(CdrError::Encapsulation(k)),
+    };
+    let mut c = Cdr {
+        data,
+        pos: 4,
+        little,
+    };
+    let sec = c.u32()? as i32;
+    let nanosec = c.u32()?;
+    let frame_id = c.string()?;
+    let n = c.count(5)?; // a name takes at least 5 bytes (length and NUL)
+    let name = (0..n).map(|_| c.string()).collect::<Result<Vec<_>, _>>()?;
+    let position = c.f64s()?;
+    let velocity = c.f64s()?;
+    let effort = c.f64s()?;
+    for (field, v) in [
+        ("position", &position),
+        ("velocity", &velocity),
+        ("effort", &effort),
+    ] {
+        if !v.is_empty() && v.len() != name.len() {
+            return Err(CdrError::Length {
+                field,
+                len: v.len(),
+                names: name.len(),
+            });
+        }
+    }
+    Ok(JointStateMsg {
+        stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec),
+        frame_id,
+        name,
+        position,
+        velocity,
+        effort,
+    })
+}
+
+/// A bag that cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    /// The file could not be opened or read.
+    #[error("{file}: cannot read")]
+    Io {
+        /// The file.
+        file: String,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A directory without an `.mcap` file.
+    #[error("{file}: a rosbag2 directory with no .mcap file (only the MCAP storage is read)")]
+    NoMcap {
+        /// The directory.
+        file: String,
+    },
+    /// The MCAP file is damaged (truncated, a bad CRC, a record that does not parse).
+    #[error("{file}: damaged after {messages} JointState messages")]
+    Damaged {
+        /// The file.
+        file: String,
+        /// Messages read before the damage.
+        messages: u64,
+        /// What the MCAP reader found.
+        #[source]
+        source: mcap::McapError,
+    },
+    /// Not a ROS 2 bag.
+    #[error("{file}: MCAP profile {profile:?}, not a ROS 2 bag (\"ros2\")")]
+    NotRos2 {
+        /// The file.
+        file: String,
+        /// The profile found.
+        profile: String,
+    },
+    /// No JointState topic (or not the one asked for).
+    #[error("{file}: no {JOINT_STATE_TYPE} topic{} (topics: {})", .wanted.as_ref().map_or(String::new(), |t| format!(" {t:?}")), .topics.join(", "))]
+    NoJointState {
+        /// The file.
+        file: String,
+        /// The topic asked for.
+        wanted: Option<String>,
+        /// The topics there are, with their types.
+        topics: Vec<String>,
+    },
+    /// Several JointState topics and none chosen.
+    #[error("{file}: {} {JOINT_STATE_TYPE} topics ({}): choose one with --topic", .topics.len(), .topics.join(", "))]
+    AmbiguousTopic {
+        /// The file.
+        file: String,
+        /// The JointState topics.
+        topics: Vec<String>,
+    },
+    /// A message that does not decode.
+    #[error("{file}: message {index} on {topic} is not a valid {JOINT_STATE_TYPE}")]
+    Message {
+        /// The file.
+        file: String,
+        /// Index of the message among the JointState messages.
+        index: u64,
+        /// The topic.
+        topic: String,
+        /// What was wrong.
+        #[source]
+        source: CdrError,
+    },
+    /// Time went back by more than `cleaning.max_backward_s`.
+    #[error(
+        "{file}: message {index}: time goes back from {previous_s} s to {time_s} s (more than cleaning.max_backward_s)"
+    )]
+    TimeBackwards {
+        /// The file.
+        file: String,
+        /// Message index.
+        index: u64,
+        /// Its time.
+        time_s: f64,
+        /// The latest time before it.
+        previous_s: f64,
+    },
+    /// The map's reference is a goal, which a JointState does not carry.
+    #[error(
+        "the map's reference is {joint:?}'s goal, but a JointState carries measured positions only: set [reference] signal = \"position\" (or --reference {joint}:position)"
+    )]
+    GoalReference {
+        /// The reference joint.
+        joint: String,
+    },
+}
+
+/// A rosbag2 bag's `JointState` messages as [`Reading`]s. See the [module
+/// documentation](self).
+pub struct BagLog<R: Read> {
+    input: R,
+    file: String,
+    map: RobotMap,
+    reader: LinearReader,
+    wanted: Option<String>,
+    /// Channel id → (topic, is the JointState channel read).
+    channels: HashMap<u16, (String, bool)>,
+    /// Schema id → name.
+    schemas: HashMap<u16, String>,
+    chosen: Option<String>,
+    joint_of_name: HashMap<String, usize>,
+    counters: ReadCounters,
+    last_time: Option<f64>,
+    last_value: Vec<(f64, f64)>,
+    messages: u64,
+    header_seen: bool,
+}
+
+/// The `.mcap` file of a bag given as a file or a rosbag2 directory (its first `.mcap` in
+/// name order; a bag split into several files is read file by file by calling this for each).
+pub fn bag_file(path: &Path) -> Result<PathBuf, BagError> {
+    if !path.is_dir() {
+        return Ok(path.to_path_buf());
+    }
+    let io = |source| BagError::Io {
+        file: path.display().to_string(),
+        source,
+    };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+        })
+        .collect();
+    files.sort();
+    files.into_iter().next().ok_or_else(|| BagError::NoMcap {
+        file: path.display().to_string(),
+    })
+}
+
+/// Whether an MCAP file's header names the `ros2` profile (false if it cannot be read).
+pub fn is_ros2_mcap(path: &Path) -> bool {
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return false;
+    };
+    let mut head = [0u8; 4096];
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) | Err(_) => break,
+            Ok(k) => n += k,
+        }
+    }
+    // Magic (8 bytes), then the Header record: opcode 0x01, u64 length, profile string
+    // (u32 length + bytes).
+    let h = &head[..n];
+    h.len() >= 21 && h[..8] == *mcap::MAGIC && h[8] == 0x01 && {
+        let len = u32::from_le_bytes([h[17], h[18], h[19], h[20]]) as usize;
+        h.get(21..21 + len) == Some(b"ros2".as_slice())
+    }
+}
+
+impl BagLog<std::io::BufReader<std::fs::File>> {
+    /// Open a bag (its `.mcap` file or its directory) for `map`; `topic` picks the
+    /// JointState topic when the bag has several.
+    pub fn open(path: &Path, map: &RobotMap, topic: Option<&str>) -> Result<Self, BagError> {
+        let file = bag_file(path)?;
+        let name = path.display().to_string();
+        let f = std::fs::File::open(&file).map_err(|source| BagError::Io {
+            file: name.clone(),
+            source,
+        })?;
+        BagLog::new(
+            std::io::BufReader::with_capacity(1 << 16, f),
+            &name,
+            map,
+            topic,
+        )
+    }
+}
+
+impl<R: Read> BagLog<R> {
+    /// Read a bag's MCAP bytes from `input` (named `file` in errors).
+    pub fn new(
+        input: R,
+        file: &str,
+        map: &RobotMap,
+        topic: Option<&str>,
+    ) -> Result<Self, BagError> {
+        if map.reference.signal == Signal::Goal {
+            return Err(BagError::GoalReference {
+                joint: map.joints[map.reference.joint].name.clone(),
+            });
+        }
+        let reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_prevalidate_chunk_crcs(true)
+                .with_record_length_limit(MAX_RECORD_BYTES),
+        );
+        let counters = ReadCounters {
+            format: None,
+            ..ReadCounters::default()
+        };
+        Ok(Self {
+            input,
+            file: file.to_string(),
+            reader,
+            wanted: topic.map(str::to_string),
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            chosen: None,
+            joint_of_name: map
+                .joints
+                .iter()
+                .enumerate()
+                .map(|(i, j)| (j.name.clone(), i))
+                .collect(),
+            counters,
+            last_time: None,
+            last_value: vec![(f64::NAN, f64::NEG_INFINITY); map.joints.len() * Signal::COUNT],
+            messages: 0,
+            header_seen: false,
+            map: map.clone(),
+        })
+    }
+
+    /// What was read (messages count as rows).
+    pub fn counters(&self) -> &ReadCounters {
+        &self.counters
+    }
+
+    /// The JointState topic read, once known.
+    pub fn topic(&self) -> Option<&str> {
+        self.chosen.as_deref()
+    }
+
+    fn damaged(&self, source: mcap::McapError) -> BagError {
+        BagError::Damaged {
+            file: self.file.clone(),
+            messages: self.messages,
+            source,
+        }
+    }
+
+    /// The next message's readings into `out` (cleared first), in map joint order and
+    /// signal order (load, then position), as a wide CSV row gives them. `Ok(false)` at the
+    /// end of the bag.
+    pub fn next_row(&mut self, out: &mut Vec<Reading>) -> Result<bool, BagError> {
+        out.clear();
+        loop {
+            let event = match self.reader.next_event() {
+                None => return self.finish().map(|()| false),
+                Some(e) => e,
+            };
+            let (opcode, data) = match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = self
+                        .input
+                        .read(self.reader.insert(need))
+                        .map_err(|source| BagError::Io {
+                            file: self.file.clone(),
+                            source,
+                        })?;
+                    self.reader.notify_read(n);
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { opcode, data }) => (opcode, data),
+                Err(e) => return Err(self.damaged(e)),
+            };
+            // Owned, so that the reader's buffer is free for the next read (a JointState is
+            // small).
+            let record = match mcap::parse_record(opcode, data) {
+                Ok(r) => r.into_owned(),
+                Err(e) => return Err(self.damaged(e)),
+            };
+            match record {
+                Record::Header(h) => {
+                    self.header_seen = true;
+                    if h.profile != "ros2" {
+                        return Err(BagError::NotRos2 {
+                            file: self.file.clone(),
+                            profile: h.profile,
+                        });
+                    }
+                }
+                Record::Schema { header, .. } => {
+                    self.schemas.insert(header.id, header.name);
+                }
+                Record::Channel(c) => {
+                    if let Some((t, _)) = self.channels.get(&c.id) {
+                        if *t != c.topic {
+                            return Err(self.damaged(mcap::McapError::ConflictingChannels(c.topic)));
+                        }
+                        continue;
+                    }
+                    let Some(schema) = self.schemas.get(&c.schema_id) else {
+                        return Err(
+                            self.damaged(mcap::McapError::UnknownSchema(c.topic, c.schema_id))
+                        );
+                    };
+                    let is_js = schema == JOINT_STATE_TYPE && c.message_encoding == "cdr";
+                    let read = is_js && self.choose(&c.topic)?;
+                    self.channels.insert(c.id, (c.topic, read));
+                }
+                Record::Message { header, data } => {
+                    let Some((topic, read)) = self.channels.get(&header.channel_id) else {
+                        return Err(self.damaged(mcap::McapError::UnknownChannel(
+                            header.sequence,
+                            header.channel_id,
+                        )));
+                    };
+                    if !*read {
+                        continue;
+                    }
+                    let topic = topic.clone();
+                    let index = self.messages;
+                    self.messages += 1;
+                    let msg = decode_joint_state(&data).map_err(|source| BagError::Message {
+                        file: self.file.clone(),
+                        index,
+                        topic,
+                        source,
+                    })?;
+                    let stamp_ns = if msg.stamp_ns != 0 {
+                        msg.stamp_ns
+                    } else {
+                        i64::try_from(header.log_time).unwrap_or(i64::MAX)
+                    };
+                    if self.message(index, stamp_ns, &msg, out)? {
+                        return Ok(true);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Whether to read this JointState topic (the one asked for, or the only one).
+    fn choose(&mut self, topic: &str) -> Result<bool, BagError> {
+        if let Some(w) = &self.wanted {
+            if w == topic {
+                self.chosen = Some(topic.to_string());
+            }
+            return Ok(w == topic);
+        }
+        match &self.chosen {
+            None => {
+                self.chosen = Some(topic.to_string());
+                Ok(true)
+            }
+            Some(c) if c == topic => Ok(true),
+            Some(c) => Err(BagError::AmbiguousTopic {
+                file: self.file.clone(),
+                topics: vec![c.clone(), topic.to_string()],
+            }),
+        }
+    }
+
+    /// At the end: a bag without the JointState topic is an error, not zero rows.
+    fn finish(&self) -> Result<(), BagError> {
+        if !self.header_seen {
+            return Err(BagError::NotRos2 {
+                file: self.file.clone(),
+                profile: String::new(),
+            });
+        }
+        if self.chosen.is_none() {
+            let topics = self
+                .channels
+                .values()
+                .map(|(t, _)| t.clone())
+                .collect::<Vec<_>>();
+            return Err(BagError::NoJointState {
+                file: self.file.clone(),
+                wanted: self.wanted.clone(),
+                topics,
+            });
+        }
+        Ok(())
+    }
+
+    /// One message into readings; `Ok(false)` if the message gave none.
+    fn message(
+        &mut self,
+        index: u64,
+        stamp_ns: i64,
+        msg: &JointStateMsg,
+        out: &mut Vec<Reading>,
+    ) -> Result<bool, BagError> {
+        self.counters.rows += 1;
+        // Integer nanoseconds to seconds as a CSV's `ns` time column does.
+        let t = stamp_ns as f64 * 1e-9;
+        if let Some(last) = self.last_time {
+            if t < last {
+                if last - t > self.map.cleaning.max_backward_s {
+                    return Err(BagError::TimeBackwards {
+                        file: self.file.clone(),
+                        index,
+                        time_s: t,
+                        previous_s: last,
+                    });
+                }
+                self.counters.time_backwards_rows += 1;
+                return Ok(false);
+            }
+            let dt = t - last;
+            if dt > self.map.cleaning.gap_s {
+                self.counters.gaps += 1;
+            }
+            self.counters.longest_gap_s = self.counters.longest_gap_s.max(dt);
+        } else {
+            self.counters.first_time_s = Some(t);
+        }
+        self.last_time = Some(t);
+        self.counters.last_time_s = Some(t);
+        for (i, name) in msg.name.iter().enumerate() {
+            let Some(&joint) = self.joint_of_name.get(name) else {
+                self.counters.unknown_joint_rows += 1;
+                self.counters.note_unknown_name(name);
+                continue;
+            };
+            for (signal, values) in [
+                (Signal::Load, &msg.effort),
+                (Signal::Position, &msg.position),
+            ] {
+                let Some(&raw) = values.get(i) else { continue };
+                let Some(s) = &self.map.joints[joint].signals[signal.index()] else {
+                    self.counters.unmapped_signal_rows += 1;
+                    continue;
+                };
+                if !raw.is_finite() {
+                    self.counters.nan_cells += 1;
+                    continue;
+                }
+                let Some(value) = s.conversion.apply(raw) else {
+                    self.counters.nan_cells += 1;
+                    continue;
+                };
+                let slot = joint * Signal::COUNT + signal.index();
+                if held_repeat(
+                    &mut self.last_value[slot],
+                    &self.map.cleaning,
+                    &mut self.counters,
+                    t,
+                    value,
+                ) {
+                    out.push(Reading {
+                        time_s: t,
+                        joint,
+                        signal,
+                        value,
+                    });
+                }
+            }
+        }
+        // Map order, then signal order, as a wide CSV row.
+        out.sort_by_key(|r| (r.joint, r.signal.index()));
+        self.counters.readings += out.len() as u64;
+        Ok(!out.is_empty())
+    }
+}

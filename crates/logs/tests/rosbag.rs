@@ -1,0 +1,190 @@
+//! ROS 2 bags written by an independent writer (the `rosbags` Python package, see
+//! `scripts/rosbag_fixtures.py`): a bag replays to the same cycles as the CSV of the same
+//! samples, bit for bit; damage at any byte is an error naming the file; the CDR decoder never
+//! panics on arbitrary bytes.
+
+use std::path::{Path, PathBuf};
+
+use proptest::prelude::*;
+use terrastride_logs::map::{QUADRUPED_MAP_TOML, RobotMap};
+use terrastride_logs::replay::{ReplayCycle, ReplayError, replay_bag, replay_csv};
+use terrastride_logs::rosbag::{BagError, decode_joint_state};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+/// The built-in quadruped map, its time column in integer nanoseconds as the CSV fixture has.
+fn map() -> RobotMap {
+    let text = QUADRUPED_MAP_TOML
+        .replacen("column = \"time_s\"", "column = \"time_ns\"", 1)
+        .replacen("unit = \"s\"", "unit = \"ns\"", 1);
+    RobotMap::from_toml_str(&text, "quadruped-ns.toml").unwrap()
+}
+
+fn bag_cycles(path: &Path, topic: Option<&str>) -> Result<Vec<ReplayCycle>, ReplayError> {
+    let mut cycles = Vec::new();
+    replay_bag(path, &map(), topic, |c| cycles.push(c))?;
+    Ok(cycles)
+}
+
+#[test]
+fn a_bag_replays_to_the_same_cycles_as_the_csv_of_the_same_samples() {
+    let map = map();
+    let csv = std::fs::File::open(fixtures().join("trot_bag.csv")).unwrap();
+    let mut from_csv = Vec::new();
+    let (csv_summary, _) = replay_csv(csv, "trot_bag.csv", &map, |c| from_csv.push(c)).unwrap();
+    let mut from_bag = Vec::new();
+    // The directory (metadata.yaml + .mcap) and the .mcap file itself both open.
+    let (bag_summary, _) = replay_bag(&fixtures().join("trot_bag"), &map, None, |c| {
+        from_bag.push(c)
+    })
+    .unwrap();
+    assert!(from_csv.len() >= 20, "{} cycles", from_csv.len());
+    assert_eq!(from_bag, from_csv);
+    assert_eq!(bag_summary.cycles, csv_summary.cycles);
+    assert_eq!(bag_summary.run, csv_summary.run);
+    assert_eq!(
+        bag_summary.reader.rows, 1200,
+        "one row per JointState message"
+    );
+    // The 0.5 s trot and its loads (hip 0.4 N·m in swing, 1.2 N·m in support).
+    assert!((bag_summary.periods.median_s.unwrap() - 0.5).abs() < 0.01);
+    let r = bag_summary.run.robot.resistance.unwrap();
+    assert!((r.mean - 0.4).abs() < 0.05, "{r:?}");
+    let file = bag_cycles(
+        &fixtures().join("trot_bag/trot_bag.mcap"),
+        Some("/joint_states"),
+    )
+    .unwrap();
+    assert_eq!(file, from_csv);
+}
+
+#[test]
+fn a_topic_that_is_not_a_joint_state_or_not_there_is_an_error_listing_the_topics() {
+    for topic in ["/chatter", "/nope"] {
+        let e = bag_cycles(&fixtures().join("trot_bag"), Some(topic)).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, ReplayError::Bag(BagError::NoJointState { .. })),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("/joint_states") && msg.contains("/chatter"),
+            "{msg}"
+        );
+    }
+    // A goal reference cannot come from a JointState.
+    let text = QUADRUPED_MAP_TOML
+        .replace("signal = \"position\"", "signal = \"goal\"")
+        .replacen(
+            "position = { unit = \"rad\" }",
+            "position = { unit = \"rad\" }\ngoal = { unit = \"rad\" }",
+            1,
+        );
+    let goal_map = RobotMap::from_toml_str(&text, "q.toml").unwrap();
+    let e = replay_bag(&fixtures().join("trot_bag"), &goal_map, None, |_| {}).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("set [reference] signal = \"position\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_damaged_or_cut_bag_at_any_byte_is_an_error_that_names_the_file() {
+    let bytes = std::fs::read(fixtures().join("trot_bag/trot_bag.mcap")).unwrap();
+    let dir = std::env::temp_dir().join(format!("terrastride-rosbag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("cut.mcap");
+    let mut checked = 0;
+    // Cut at 40 places spread over the file, and flip one byte at 40 others.
+    for k in 1..=40 {
+        let at = bytes.len() * k / 41;
+        for damaged in [bytes[..at].to_vec(), {
+            let mut b = bytes.clone();
+            b[at] ^= 0x5a;
+            b
+        }] {
+            std::fs::write(&path, &damaged).unwrap();
+            match bag_cycles(&path, None) {
+                Err(e) => {
+                    let msg = format!("{e}");
+                    assert!(msg.contains("cut.mcap"), "{msg}");
+                    checked += 1;
+                }
+                // A flip inside a message's float leaves a valid bag with another value:
+                // that is not damage the format can see. Everything else must be refused.
+                Ok(c) => assert!(
+                    damaged.len() == bytes.len(),
+                    "a cut at {at} read as {} cycles",
+                    c.len()
+                ),
+            }
+        }
+    }
+    assert!(checked >= 40, "{checked} damaged files refused");
+}
+
+fn valid_message() -> Vec<u8> {
+    // A JointState as ROS 2 serialises it (CDR little-endian): stamp 1.5 s, frame "f",
+    // names ["a", "b"], position [1, 2], no velocity, effort [3, 4].
+    let mut m = vec![0x00, 0x01, 0x00, 0x00];
+    let mut p = |b: &[u8]| m.extend_from_slice(b);
+    p(&1i32.to_le_bytes());
+    p(&500_000_000u32.to_le_bytes());
+    p(&2u32.to_le_bytes());
+    p(b"f\0\0\0"); // "f" + NUL, then 2 bytes of padding to the names' length
+    p(&2u32.to_le_bytes());
+    p(&2u32.to_le_bytes());
+    p(b"a\0\0\0");
+    p(&2u32.to_le_bytes());
+    p(b"b\0\0\0");
+    // Offsets from the end of the encapsulation header: position's length at 36, its
+    // doubles at 40 (8-aligned, no padding); velocity's length at 56; effort's at 60, its
+    // doubles at 64.
+    p(&2u32.to_le_bytes());
+    p(&1.0f64.to_le_bytes());
+    p(&2.0f64.to_le_bytes());
+    p(&0u32.to_le_bytes());
+    p(&2u32.to_le_bytes());
+    p(&3.0f64.to_le_bytes());
+    p(&4.0f64.to_le_bytes());
+    m
+}
+
+#[test]
+fn a_hand_serialised_joint_state_decodes_field_by_field() {
+    let m = decode_joint_state(&valid_message()).unwrap();
+    assert_eq!(m.stamp_ns, 1_500_000_000);
+    assert_eq!(
+        (m.frame_id.as_str(), m.name.clone()),
+        ("f", vec!["a".to_string(), "b".to_string()])
+    );
+    assert_eq!(
+        (m.position, m.velocity, m.effort),
+        (vec![1.0, 2.0], vec![], vec![3.0, 4.0])
+    );
+}
+
+proptest! {
+    /// Any prefix, and any single-byte change, of a valid message decodes or is refused;
+    /// nothing panics.
+    #[test]
+    fn the_cdr_decoder_never_panics(cut in 0usize..80, at in 0usize..80, byte in any::<u8>()) {
+        let mut m = valid_message();
+        let _ = decode_joint_state(&m[..cut.min(m.len())]);
+        if at < m.len() {
+            m[at] = byte;
+        }
+        let _ = decode_joint_state(&m);
+    }
+
+    /// Arbitrary bytes after a valid encapsulation header never panic either.
+    #[test]
+    fn arbitrary_bytes_never_panic(body in prop::collection::vec(any::<u8>(), 0..200)) {
+        let mut m = vec![0x00, 0x01, 0x00, 0x00];
+        m.extend(body);
+        let _ = decode_joint_state(&m);
+    }
+}
