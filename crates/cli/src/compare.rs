@@ -53,7 +53,7 @@ impl Run {
     fn summary(&self, range: std::ops::Range<usize>) -> RunSummary {
         let mut acc = RunAccumulator::for_legs(self.legs.clone());
         for c in &self.cycles[range] {
-            acc.push_characteristics(c);
+            acc.push(c);
         }
         acc.finish()
     }

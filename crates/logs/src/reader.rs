@@ -576,31 +576,22 @@ impl<R: Read> CsvLog<R> {
             return Ok(None);
         };
         let t = raw * self.map.time_factor_s;
-        if let Some(last) = self.last_time {
-            if t < last {
-                if last - t > self.map.cleaning.max_backward_s {
-                    return Err(self.cell_error(
-                        col,
-                        LogErrorKind::TimeBackwards {
-                            time_s: t,
-                            previous_s: last,
-                        },
-                    ));
-                }
-                self.counters.time_backwards_rows += 1;
-                return Ok(None);
-            }
-            let dt = t - last;
-            if dt > self.map.cleaning.gap_s {
-                self.counters.gaps += 1;
-            }
-            self.counters.longest_gap_s = self.counters.longest_gap_s.max(dt);
-        } else {
-            self.counters.first_time_s = Some(t);
+        match step_time(
+            &mut self.last_time,
+            t,
+            &self.map.cleaning,
+            &mut self.counters,
+        ) {
+            Ok(true) => Ok(Some(t)),
+            Ok(false) => Ok(None),
+            Err(previous_s) => Err(self.cell_error(
+                col,
+                LogErrorKind::TimeBackwards {
+                    time_s: t,
+                    previous_s,
+                },
+            )),
         }
-        self.last_time = Some(t);
-        self.counters.last_time_s = Some(t);
-        Ok(Some(t))
     }
 
     /// Held-repeat filter: whether to deliver `value` of `slot` at `time_s`.
@@ -717,6 +708,36 @@ impl<R: Read> CsvLog<R> {
         let n = String::from_utf8_lossy(&self.record[col]).into_owned();
         self.counters.note_unknown_name(&n);
     }
+}
+
+/// The time order of a log's rows (`last`: the latest time accepted): `Ok(true)` to use a
+/// row at `t`, `Ok(false)` to skip it (time went back by at most `max_backward_s`; counted),
+/// `Err(previous)` when time went back further. Counts gaps over `gap_s` and the longest.
+pub(crate) fn step_time(
+    last: &mut Option<f64>,
+    t: f64,
+    c: &Cleaning,
+    counters: &mut ReadCounters,
+) -> Result<bool, f64> {
+    if let Some(previous) = *last {
+        if t < previous {
+            if previous - t > c.max_backward_s {
+                return Err(previous);
+            }
+            counters.time_backwards_rows += 1;
+            return Ok(false);
+        }
+        let dt = t - previous;
+        if dt > c.gap_s {
+            counters.gaps += 1;
+        }
+        counters.longest_gap_s = counters.longest_gap_s.max(dt);
+    } else {
+        counters.first_time_s = Some(t);
+    }
+    *last = Some(t);
+    counters.last_time_s = Some(t);
+    Ok(true)
 }
 
 /// The held-repeat filter of one signal (`last`: its last delivered value and time): whether

@@ -115,6 +115,8 @@ pub struct ReplaySummary {
     pub reports: u64,
     /// The run's mean of each characteristic with a 95 % interval, per leg and robot.
     pub run: RunSummary,
+    /// Every loaded joint's load shape per section over the run (signed mean, RMS, peak).
+    pub shapes: Vec<JointShape>,
     /// Per leg (map order): the sections the characteristics were binned with.
     pub sections: Vec<NamedSections>,
     /// Per leg (map order): where its foot was found to lift off and touch down, from its
@@ -268,6 +270,72 @@ impl StanceProfile {
 enum Profiled {
     Plot(usize),
     Stance(usize),
+    /// A load sample of this joint, for its load shape.
+    Shape(usize),
+}
+
+/// The shape of one joint's load over one section of its leg's phase, over the whole run.
+///
+/// With `xᵢ` the signed loads (N·m) of the section's `n` samples: `signed_mean = Σxᵢ/n`,
+/// `rms = √(Σxᵢ²/n)`, `peak = xᵢ` of largest `|xᵢ|` (its sign kept). The paper's
+/// characteristics use `mean |x|`, which loses the sign (pushing or pulling) and the spread
+/// (`rms² − signed_mean²` is the variance).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct SectionShape {
+    /// Samples.
+    pub samples: u64,
+    /// Signed mean, N·m (`None` without samples).
+    pub signed_mean_nm: Option<f64>,
+    /// Root mean square, N·m.
+    pub rms_nm: Option<f64>,
+    /// The sample of largest magnitude, N·m, sign kept.
+    pub peak_nm: Option<f64>,
+}
+
+/// One joint's load shape per section (lift, lower, support), over the run: every joint of the
+/// map with a load signal, role or not (abduction and other joints the paper's
+/// characteristics ignore included).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JointShape {
+    /// Joint name.
+    pub joint: String,
+    /// Its leg.
+    pub leg: String,
+    /// Its role (`None`: not used by the characteristics).
+    pub role: Option<JointRole>,
+    /// Per section, in [`Section::ALL`](terrastride_core::phase::Section::ALL) order.
+    pub sections: [SectionShape; 3],
+}
+
+/// Running sums of one joint × section.
+#[derive(Clone, Copy, Default)]
+struct ShapeSums {
+    n: u64,
+    sum: f64,
+    sum_sq: f64,
+    peak: f64,
+}
+
+impl ShapeSums {
+    fn push(&mut self, x: f64) {
+        self.n += 1;
+        self.sum += x;
+        self.sum_sq += x * x;
+        if x.abs() > self.peak.abs() {
+            self.peak = x;
+        }
+    }
+
+    fn shape(&self) -> SectionShape {
+        let n = self.n as f64;
+        let some = |v: f64| (self.n > 0).then_some(v);
+        SectionShape {
+            samples: self.n,
+            signed_mean_nm: some(self.sum / n),
+            rms_nm: some((self.sum_sq / n).sqrt()),
+            peak_nm: some(self.peak),
+        }
+    }
 }
 
 /// Phase-domain plot data of one joint.
@@ -323,6 +391,8 @@ pub struct Replay {
     stance: Vec<StanceProfile>,
     plot_ring: VecDeque<(f64, f64, Profiled)>,
     run: RunAccumulator,
+    /// Per joint and section (`[joint][section]`), the load shape's sums.
+    shapes: Vec<[ShapeSums; 3]>,
     first_time_s: Option<f64>,
     rng: u64,
 }
@@ -390,6 +460,7 @@ impl Replay {
             }
         }
         Ok(Self {
+            shapes: vec![[ShapeSums::default(); 3]; map.joints.len()],
             run: RunAccumulator::new(map),
             stance_of_joint,
             stance,
@@ -446,6 +517,9 @@ impl Replay {
                 // Rejections are counted by the binner.
                 let _ = self.binner.buffer(&s);
             }
+            if r.value.is_finite() {
+                self.hold(r.time_s, r.value, Profiled::Shape(r.joint));
+            }
             let p = self.plot_of_joint[r.joint];
             if p != usize::MAX {
                 if r.time_s - first <= PLOT_TIME_WINDOW_S {
@@ -476,7 +550,9 @@ impl Replay {
                     reference,
                     characteristics,
                 };
-                self.run.push(&cycle);
+                if cycle.reference.is_some() {
+                    self.run.push(&cycle.characteristics);
+                }
                 on_cycle(cycle);
             }
         }
@@ -496,6 +572,17 @@ impl Replay {
                         let bin = ((lp.deg() / STANCE_BIN_DEG) as usize).min(st.sums.len() - 1);
                         st.sums[bin].0 += load;
                         st.sums[bin].1 += 1;
+                    }
+                    continue;
+                }
+                Profiled::Shape(j) => {
+                    let leg = &self.map.legs[self.map.joints[j].leg];
+                    let section = c
+                        .phase_of(t)
+                        .and_then(|ph| ph.leg_phase(leg.offset_deg))
+                        .and_then(|lp| leg.sections.section_of(lp.deg()));
+                    if let Some(sec) = section {
+                        self.shapes[j][sec.index()].push(load);
                     }
                     continue;
                 }
@@ -579,6 +666,19 @@ impl Replay {
             periods: stats,
             reports: self.reports,
             run: self.run.finish(),
+            shapes: self
+                .map
+                .joints
+                .iter()
+                .zip(&self.shapes)
+                .filter(|(j, _)| j.signals[Signal::Load.index()].is_some())
+                .map(|(j, sums)| JointShape {
+                    joint: j.name.clone(),
+                    leg: self.map.legs[j.leg].name.clone(),
+                    role: j.role,
+                    sections: [sums[0].shape(), sums[1].shape(), sums[2].shape()],
+                })
+                .collect(),
             sections: self
                 .map
                 .legs

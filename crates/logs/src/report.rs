@@ -199,6 +199,23 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
         b.rejected.out_of_order
     )?;
     write_run_text(w, &s.run)?;
+    if !s.shapes.is_empty() {
+        writeln!(
+            w,
+            "load shape      per joint and section over the run: signed mean / RMS / peak, N·m (lift | lower | support)"
+        )?;
+        for j in &s.shapes {
+            let cells: Vec<String> = j
+                .sections
+                .iter()
+                .map(|sec| match (sec.signed_mean_nm, sec.rms_nm, sec.peak_nm) {
+                    (Some(m), Some(r), Some(p)) => format!("{m:+.3} / {r:.3} / {p:+.3}"),
+                    _ => "—".into(),
+                })
+                .collect();
+            writeln!(w, "  {:<14} {}", j.joint, cells.join(" | "))?;
+        }
+    }
     let few = &b.too_few_samples;
     writeln!(
         w,

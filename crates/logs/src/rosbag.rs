@@ -29,7 +29,7 @@ use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::map::{RobotMap, Signal};
-use crate::reader::{ReadCounters, Reading, held_repeat};
+use crate::reader::{ReadCounters, Reading, held_repeat, step_time};
 
 /// The ROS 2 type this module reads.
 pub const JOINT_STATE_TYPE: &str = "sensor_msgs/msg/JointState";
@@ -611,29 +611,23 @@ impl<R: Read> BagLog<R> {
         self.counters.rows += 1;
         // Integer nanoseconds to seconds as a CSV's `ns` time column does.
         let t = stamp_ns as f64 * 1e-9;
-        if let Some(last) = self.last_time {
-            if t < last {
-                if last - t > self.map.cleaning.max_backward_s {
-                    return Err(BagError::TimeBackwards {
-                        file: self.file.clone(),
-                        index,
-                        time_s: t,
-                        previous_s: last,
-                    });
-                }
-                self.counters.time_backwards_rows += 1;
-                return Ok(false);
+        match step_time(
+            &mut self.last_time,
+            t,
+            &self.map.cleaning,
+            &mut self.counters,
+        ) {
+            Ok(true) => {}
+            Ok(false) => return Ok(false),
+            Err(previous_s) => {
+                return Err(BagError::TimeBackwards {
+                    file: self.file.clone(),
+                    index,
+                    time_s: t,
+                    previous_s,
+                });
             }
-            let dt = t - last;
-            if dt > self.map.cleaning.gap_s {
-                self.counters.gaps += 1;
-            }
-            self.counters.longest_gap_s = self.counters.longest_gap_s.max(dt);
-        } else {
-            self.counters.first_time_s = Some(t);
         }
-        self.last_time = Some(t);
-        self.counters.last_time_s = Some(t);
         for (i, name) in msg.name.iter().enumerate() {
             let Some(&joint) = self.joint_of_name.get(name) else {
                 self.counters.unknown_joint_rows += 1;

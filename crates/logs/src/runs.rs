@@ -35,7 +35,12 @@
 //!         ..SynthConfig::default()
 //!     };
 //!     let mut acc = RunAccumulator::new(&map);
-//!     replay_csv(SynthLog::new(cfg), "run.csv", &map, |c| acc.push(&c)).unwrap();
+//!     replay_csv(SynthLog::new(cfg), "run.csv", &map, |c| {
+//!         if c.reference.is_some() {
+//!             acc.push(&c.characteristics);
+//!         }
+//!     })
+//!     .unwrap();
 //!     acc.finish()
 //! };
 //! let (a, b, c) = (run(1.2, 1), run(1.2, 2), run(2.0, 3));
@@ -51,7 +56,6 @@ use terrastride_core::binner::{CycleCharacteristics, RunningStats, t975};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 
 use crate::map::RobotMap;
-use crate::replay::ReplayCycle;
 
 /// A characteristic's mean over a run's cycles.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -145,15 +149,9 @@ impl RunAccumulator {
         }
     }
 
-    /// Add one cycle (cycles without a reference cycle are not counted).
-    pub fn push(&mut self, c: &ReplayCycle) {
-        if c.reference.is_some() {
-            self.push_characteristics(&c.characteristics);
-        }
-    }
-
-    /// Add one cycle's characteristics (from a replay or a recorded cycle record).
-    pub fn push_characteristics(&mut self, k: &CycleCharacteristics) {
+    /// Add one cycle's characteristics (of a replay cycle that has its reference cycle, or a
+    /// recorded cycle record).
+    pub fn push(&mut self, k: &CycleCharacteristics) {
         self.cycles += 1;
         for ch in Characteristic::ALL {
             if let Some(e) = k.robot.get(ch) {

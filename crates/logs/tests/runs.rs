@@ -103,7 +103,12 @@ fn synthetic_run(loads: SynthLoads, seed: u64) -> RunSummary {
         ..SynthConfig::default()
     };
     let mut acc = RunAccumulator::new(&map);
-    replay_csv(SynthLog::new(cfg), "run.csv", &map, |c| acc.push(&c)).unwrap();
+    replay_csv(SynthLog::new(cfg), "run.csv", &map, |c| {
+        if c.reference.is_some() {
+            acc.push(&c.characteristics);
+        }
+    })
+    .unwrap();
     acc.finish()
 }
 

@@ -212,3 +212,49 @@ fn a_fast_gait_logged_slowly_still_gives_values_with_wider_intervals() {
         "sparse {width} vs dense {dense_width}"
     );
 }
+
+#[test]
+fn load_shapes_keep_the_sign_and_spread_the_characteristics_lose_for_every_loaded_joint() {
+    let sections = "[sections]\nlift_off_deg = -90.0\nstance_share = 0.6\n";
+    let map = map_with_contacts(sections);
+    let (summary, _) = replay(trot(6), &map);
+    let shape = |joint: &str| {
+        summary
+            .shapes
+            .iter()
+            .find(|s| s.joint == joint)
+            .unwrap_or_else(|| panic!("no shape for {joint}"))
+    };
+    let close = |v: Option<f64>, want: f64, tol: f64| {
+        let v = v.unwrap();
+        assert!((v - want).abs() < tol, "{v} vs {want}");
+    };
+    // Hip (coxa role): +0.4 N·m in the swing, −1.2 N·m (pushing back) in support; noise
+    // 0.15 N·m, so RMS = √(mean² + 0.15²). Section edges blur a few samples.
+    let hip = shape("FL_hip");
+    close(hip.sections[0].signed_mean_nm, 0.4, 0.05);
+    close(hip.sections[2].signed_mean_nm, -1.2, 0.05);
+    close(
+        hip.sections[2].rms_nm,
+        (1.2f64.powi(2) + 0.15f64.powi(2)).sqrt(),
+        0.05,
+    );
+    assert!(
+        hip.sections[2].peak_nm.unwrap() < -1.4,
+        "a support peak pushes back"
+    );
+    // Knee (femur): 0.8 N·m in lift, 2.0 after.
+    let knee = shape("FL_knee");
+    close(knee.sections[0].signed_mean_nm, 0.8, 0.1);
+    close(knee.sections[2].signed_mean_nm, 2.0, 0.05);
+    // Abduction: no role, still described — 0.1 N·m throughout.
+    let abd = shape("FL_abd");
+    assert_eq!(abd.role, None);
+    for s in &abd.sections {
+        close(s.signed_mean_nm, 0.1, 0.03);
+        assert!(s.samples > 100);
+    }
+    // Foot "joints" carry no load: no shape.
+    assert!(summary.shapes.iter().all(|s| !s.joint.ends_with("_foot")));
+    assert_eq!(summary.shapes.len(), 12);
+}
