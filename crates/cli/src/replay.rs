@@ -310,13 +310,14 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
         }
     }
     let map = map;
+    let legs: Vec<String> = map.legs.iter().map(|l| l.name.clone()).collect();
     let mut files = match &args.out {
         Some(dir) => {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
             let mut csv = create(dir, "cycles.csv")?;
             writeln!(csv, "{}", report::csv_header())?;
-            let json = report::JsonStream::new(create(dir, "replay.json")?, &file_name)?;
+            let json = report::JsonStream::new(create(dir, "replay.json")?, &file_name, &legs)?;
             Some((csv, json))
         }
         None => None,
@@ -324,7 +325,7 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
     let mut json_out = if args.json {
-        Some(report::JsonStream::new(&mut out, &file_name)?)
+        Some(report::JsonStream::new(&mut out, &file_name, &legs)?)
     } else {
         None
     };

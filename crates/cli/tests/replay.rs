@@ -195,6 +195,8 @@ fn detect_stance_finds_the_sections_and_the_written_map_replays_to_the_same_cycl
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let found = json_of(&o);
+    // Per-leg entries follow the document's named legs.
+    assert_eq!(found["legs"], serde_json::json!(["FL", "FR", "RL", "RR"]));
     let err = |a: f64, b: f64| {
         let d = (a - b).rem_euclid(360.0);
         d.min(360.0 - d)

@@ -6,8 +6,9 @@
 //! slippage_samples,sinkage_nm,…,resistance_nm,…` — an empty cell where a characteristic has
 //! no value in that cycle. Units: seconds, N·m, 1/(N·m).
 //!
-//! JSON (`replay.json`, or stdout with `--json`): `{"file", "cycles": [ReplayCycle…],
-//! "summary": ReplaySummary}`, cycles streamed as they close.
+//! JSON (`replay.json`, or stdout with `--json`): `{"file", "legs": [leg names], "cycles":
+//! [ReplayCycle…], "summary": ReplaySummary}`, cycles streamed as they close; a cycle's
+//! `legs` entries are in the order of `legs`.
 
 use std::io::Write;
 
@@ -258,19 +259,22 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
     Ok(())
 }
 
-/// A JSON document `{"file": …, "cycles": [...], "summary": {...}}` written as cycles close.
+/// A JSON document `{"file": …, "legs": [...], "cycles": [...], "summary": {...}}` written as
+/// cycles close.
 pub struct JsonStream<W: Write> {
     out: W,
     first: bool,
 }
 
 impl<W: Write> JsonStream<W> {
-    /// Start the document.
-    pub fn new(mut out: W, file: &str) -> std::io::Result<Self> {
+    /// Start the document: the file's name and the legs (in the order of every cycle's
+    /// per-leg entries).
+    pub fn new(mut out: W, file: &str, legs: &[String]) -> std::io::Result<Self> {
         write!(
             out,
-            "{{\"file\":{},\"cycles\":[",
-            serde_json::to_string(file).map_err(std::io::Error::other)?
+            "{{\"file\":{},\"legs\":{},\"cycles\":[",
+            serde_json::to_string(file).map_err(std::io::Error::other)?,
+            serde_json::to_string(legs).map_err(std::io::Error::other)?
         )?;
         Ok(Self { out, first: true })
     }
