@@ -16,8 +16,10 @@
 //!   [`PLOT_BIN_DEG`]° of phase, and the first [`PLOT_TIME_WINDOW_S`] s as a time series.
 //!
 //! Memory is bounded by the map's `replay.ring_capacity` (load samples, 40 bytes each), the
-//! phase detector's history (64 Ki samples) and the plot buffers, whatever the log's length;
-//! only the list of cycle periods grows, by 8 bytes per gait cycle.
+//! phase detector's history (64 Ki samples), the ring of plot, stance and load-shape samples
+//! (2¹⁷ entries) and the plot buffers, whatever the log's length; only the list of cycle
+//! periods (8 bytes per gait cycle) and the run summary's robot values (24 bytes per cycle,
+//! at most 2¹⁷ per characteristic) grow.
 
 use std::collections::VecDeque;
 use std::io::Read;
