@@ -122,7 +122,20 @@ pub fn write_text(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::i
             fmt_est(&v.resistance)
         )
     };
+    // A robot value from fewer than every leg says so (the run summary leaves it out).
+    let partial: Vec<String> = Characteristic::ALL
+        .iter()
+        .filter_map(|&ch| {
+            k.robot
+                .get(ch)
+                .filter(|e| usize::from(e.legs) < map.legs.len())
+                .map(|e| format!("{} from {} of {} legs", ch.name(), e.legs, map.legs.len()))
+        })
+        .collect();
     line(w, "robot", &k.robot)?;
+    if !partial.is_empty() {
+        writeln!(w, "  {:<10} ({})", "", partial.join("; "))?;
+    }
     for (leg, v) in k.legs.iter().enumerate() {
         line(w, map.legs.get(leg).map_or("?", |l| l.name.as_str()), v)?;
     }

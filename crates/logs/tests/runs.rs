@@ -159,3 +159,47 @@ fn runs_on_the_same_ground_are_not_told_apart_and_a_softer_ground_is() {
         assert!(sink.difference < 0.0 && sink.p_value < 1e-6, "{sink:?}");
     }
 }
+
+#[test]
+fn a_robot_value_from_fewer_legs_is_flagged_in_the_text_and_left_out_of_the_run_summary() {
+    use terrastride_core::binner::{CycleCharacteristics, Estimate};
+    use terrastride_logs::replay::ReplayCycle;
+    let map = RobotMap::quadruped();
+    let est = |legs: u8| Estimate {
+        value: 1.0,
+        std_err: 0.1,
+        ci95_lo: 0.8,
+        ci95_hi: 1.2,
+        dof: 10.0,
+        samples: 11,
+        legs,
+    };
+    let cycle = |robot_legs: u8| CycleCharacteristics {
+        cycle: 3,
+        robot: PerCharacteristic {
+            slippage: Some(est(robot_legs)),
+            sinkage: Some(est(4)),
+            resistance: None,
+        },
+        legs: vec![PerCharacteristic::default(); 4],
+        section_counts: vec![[[0; 3]; 3]; 4],
+        samples: 44,
+    };
+    let mut text = Vec::new();
+    let c = ReplayCycle {
+        reference: None,
+        characteristics: cycle(2),
+    };
+    terrastride_logs::report::write_text(&mut text, &map, &c).unwrap();
+    let text = String::from_utf8(text).unwrap();
+    assert!(text.contains("slippage from 2 of 4 legs"), "{text}");
+    assert!(!text.contains("sinkage from"), "{text}");
+    // The run summary counts the full robot value and the partial one apart.
+    let mut acc = RunAccumulator::new(&map);
+    acc.push(&cycle(2));
+    acc.push(&cycle(4));
+    let s = acc.finish();
+    assert_eq!(s.robot.slippage.unwrap().cycles, 1);
+    assert_eq!(s.robot_partial_cycles.slippage, 1);
+    assert_eq!(s.robot.sinkage.unwrap().cycles, 2);
+}
