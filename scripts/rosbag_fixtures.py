@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 LEGS = [("FL", 0.0), ("FR", 0.5), ("RL", 0.5), ("RR", 0.0)]
@@ -27,6 +27,14 @@ START_NS = 1_700_000_000 * 10**9  # stamps in the epoch, as a robot's clock give
 
 
 def main(out: Path) -> None:
+    write(out, "trot_bag", compress=False, split=False)
+    # The same samples with zstd-compressed chunks (rosbag2's default for MCAP), and split
+    # over two files as `ros2 bag record --max-bag-duration` does.
+    write(out, "trot_bag_zstd", compress=True, split=False)
+    write(out, "trot_bag_split", compress=False, split=True)
+
+
+def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, last: int | None = None) -> None:
     rng = np.random.default_rng(17)
     ts = get_typestore(Stores.ROS2_HUMBLE)
     JointState = ts.types["sensor_msgs/msg/JointState"]
@@ -34,16 +42,25 @@ def main(out: Path) -> None:
     Time = ts.types["builtin_interfaces/msg/Time"]
     String = ts.types["std_msgs/msg/String"]
     names = [f"{leg}_{j}" for leg, _ in LEGS for j in JOINTS]
-    bag = out / "trot_bag"
+    bag = out / name
     shutil.rmtree(bag, ignore_errors=True)
     csv_cols = ["time_ns"]
     for leg, _ in LEGS:
         csv_cols += [f"{leg}_abd_load", f"{leg}_hip_load", f"{leg}_hip_position", f"{leg}_knee_load"]
     rows = [",".join(csv_cols)]
-    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+    if split:
+        # rosbags writes one file a bag: write the halves as two bags, then put the second's
+        # .mcap beside the first's, as a split recording holds them.
+        return write_split(out, name)
+    writer = Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP)
+    if compress:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with writer as w:
         js = w.add_connection("/joint_states", JointState.__msgtype__, typestore=ts)
         other = w.add_connection("/chatter", String.__msgtype__, typestore=ts)
         for i in range(DURATION_S * RATE_HZ):
+            # Every message is made (the random stream stays the same), written if in range.
+            keep = i >= first and (last is None or i < last)
             t_ns = START_NS + i * (10**9 // RATE_HZ) + int(rng.integers(0, 2_000_000))
             t = (t_ns - START_NS) * 1e-9
             position, velocity, effort = [], [], []
@@ -70,8 +87,9 @@ def main(out: Path) -> None:
                 velocity=np.array(velocity),
                 effort=np.array(effort),
             )
-            w.write(js, t_ns, ts.serialize_cdr(msg, JointState.__msgtype__))
-            if i % 100 == 0:
+            if keep:
+                w.write(js, t_ns, ts.serialize_cdr(msg, JointState.__msgtype__))
+            if keep and i % 100 == 0:
                 w.write(other, t_ns, ts.serialize_cdr(String(data=f"tick {i}"), String.__msgtype__))
             cells = [str(t_ns)]
             for leg, _ in LEGS:
@@ -82,7 +100,23 @@ def main(out: Path) -> None:
                     repr(row[f"{leg}_knee"][1]),
                 ]
             rows.append(",".join(cells))
-    (out / "trot_bag.csv").write_text("\n".join(rows) + "\n")
+    if name == "trot_bag":
+        (out / "trot_bag.csv").write_text("\n".join(rows) + "\n")
+
+
+def write_split(out: Path, name: str) -> None:
+    half = DURATION_S * RATE_HZ // 2
+    tmp = out / (name + "_tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    write(tmp, "a", compress=False, split=False, first=0, last=half)
+    write(tmp, "b", compress=False, split=False, first=half, last=None)
+    bag = out / name
+    shutil.rmtree(bag, ignore_errors=True)
+    bag.mkdir()
+    shutil.move(tmp / "a" / "a.mcap", bag / f"{name}_0.mcap")
+    shutil.move(tmp / "b" / "b.mcap", bag / f"{name}_1.mcap")
+    shutil.rmtree(tmp)
 
 
 if __name__ == "__main__":

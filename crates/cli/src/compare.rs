@@ -137,23 +137,29 @@ fn read_run(file: &Path, map: Option<&str>, topic: Option<&str>) -> anyhow::Resu
 
 /// Run the subcommand.
 pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
+    let result = run_inner(args);
+    // With --json, stdout is one JSON document whatever failed.
+    if let Err(e) = &result {
+        if args.json && !*PRINTED.lock().unwrap_or_else(|e| e.into_inner()) {
+            println!(
+                "{}",
+                serde_json::json!({ "error": { "message": format!("{e:#}") } })
+            );
+        }
+    }
+    result
+}
+
+/// Whether stdout already holds the document (then an error after it is on stderr only).
+static PRINTED: std::sync::Mutex<bool> = std::sync::Mutex::new(false);
+
+fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
         bail!("--alpha {}: must be in (0, 1)", args.alpha);
     }
     let mut runs: Vec<(String, RunSummary)> = Vec::new();
     for f in &args.files {
-        let run = match read_run(f, args.map.as_deref(), args.topic.as_deref()) {
-            Ok(r) => r,
-            Err(e) => {
-                if args.json {
-                    println!(
-                        "{}",
-                        serde_json::json!({ "error": { "message": format!("{e:#}") } })
-                    );
-                }
-                return Err(e);
-            }
-        };
+        let run = read_run(f, args.map.as_deref(), args.topic.as_deref())?;
         let n = run.cycles.len();
         if args.halves {
             if n < 4 {
@@ -175,6 +181,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
     });
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
+    *PRINTED.lock().unwrap_or_else(|e| e.into_inner()) = true;
     let printed = if args.json {
         writeln!(out, "{doc}")
     } else {

@@ -161,6 +161,22 @@ fn map_source(arg: &str) -> anyhow::Result<MapSource> {
 
 /// Run the subcommand.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    let result = run_any(args);
+    // With --json, stdout is one JSON document whatever failed: an error found before the
+    // replay started (a map, an option, a file) gets an error object too.
+    if let Err(e) = &result {
+        if args.json && !JSON_ERROR_PRINTED.load(std::sync::atomic::Ordering::Relaxed) {
+            print_json_error(&args.file.display().to_string(), e);
+        }
+    }
+    result
+}
+
+/// Set once an error object is on stdout.
+static JSON_ERROR_PRINTED: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
+fn run_any(args: &ReplayArgs) -> anyhow::Result<()> {
     let ext = args
         .file
         .extension()
@@ -251,7 +267,7 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
         // First pass: the stance profiles only (they depend on the phase and the offsets, not
         // on the sections).
         let found = replay_with(&map, &mut |_| {}).and_then(|(summary, _)| {
-            nothing_usable(&file_name, &map, &summary).map(|()| summary.stance)
+            nothing_usable(&file_name, &map, kind, &summary).map(|()| summary.stance)
         });
         let found = match found {
             Ok(f) => f,
@@ -358,13 +374,14 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
     // document on stdout is closed with an error object, never left cut off or passed off as
     // a result.
     let checked = replayed.and_then(|(summary, plot)| {
-        nothing_usable(&file_name, &map, &summary).map(|()| (summary, plot))
+        nothing_usable(&file_name, &map, kind, &summary).map(|()| (summary, plot))
     });
     let (summary, plot) = match checked {
         Ok(r) => r,
         Err(e) => {
             if let Some(j) = json_out {
                 let _ = j.fail(&format!("{e:#}"));
+                JSON_ERROR_PRINTED.store(true, std::sync::atomic::Ordering::Relaxed);
             }
             return Err(e);
         }
@@ -408,6 +425,7 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
 
 /// A JSON document holding only the error, for a failure before any cycle was written.
 fn print_json_error(file: &str, e: &anyhow::Error) {
+    JSON_ERROR_PRINTED.store(true, std::sync::atomic::Ordering::Relaxed);
     let doc =
         serde_json::json!({ "file": file, "cycles": [], "error": { "message": format!("{e:#}") } });
     println!("{doc}");
@@ -415,7 +433,12 @@ fn print_json_error(file: &str, e: &anyhow::Error) {
 
 /// An error when the replay found no load sample to use or no gait cycle, naming the likely
 /// cause, rather than a report of zero cycles.
-fn nothing_usable(file: &str, map: &RobotMap, s: &ReplaySummary) -> anyhow::Result<()> {
+fn nothing_usable(
+    file: &str,
+    map: &RobotMap,
+    kind: LogKind,
+    s: &ReplaySummary,
+) -> anyhow::Result<()> {
     if s.valid_load_samples == 0 {
         bail!(
             "{file}: no usable load sample in {} rows (every load cell empty or not a number, \
@@ -439,14 +462,15 @@ fn nothing_usable(file: &str, map: &RobotMap, s: &ReplaySummary) -> anyhow::Resu
             let seen = p.rejected_period_range_s.map_or(String::new(), |(lo, hi)| {
                 format!(" the wave's cycles took {lo:.3}–{hi:.3} s;")
             });
+            // A bag's time is its stamps; only a CSV's time column has a unit to get wrong.
+            let unit = match kind {
+                LogKind::Csv => format!("the time column's unit (now {:?}) and ", map.time_unit),
+                LogKind::Bag => String::new(),
+            };
             format!(
                 "{} of {} candidate cycles fell outside the period bounds {:.3}–{:.3} s;{seen} \
-                 check the time column's unit (now {:?}) and the bounds (--period MIN_S:MAX_S)",
-                p.rejected_period_bounds,
-                p.cycles_rejected,
-                rc.min_period_s,
-                rc.max_period_s,
-                map.time_unit
+                 check {unit}the bounds (--period MIN_S:MAX_S)",
+                p.rejected_period_bounds, p.cycles_rejected, rc.min_period_s, rc.max_period_s
             )
         } else if p.rejected_asymmetric + p.rejected_no_sweep > 0 {
             format!(

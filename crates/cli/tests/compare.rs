@@ -110,6 +110,14 @@ fn compare_errors_say_what_is_wrong_and_json_stays_valid() {
     let o = terrastride(&["compare", &a, "--map", "builtin:quadruped"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("two runs or more"));
+    let o = terrastride(&["compare", &a, "--map", "builtin:quadruped", "--json"]);
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        doc["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("two runs or more")
+    );
     // A CSV without a map, and an unknown extension.
     let o = terrastride(&["compare", &a, &a]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("needs --map"));

@@ -276,6 +276,24 @@ fn overrides_that_leave_no_cycle_or_name_nothing_are_errors_and_json_stays_valid
         e.contains("no leg named \"XX\"") && e.contains("FL, FR, RL, RR"),
         "{e}"
     );
+    // With --json, an error found before the replay starts is a JSON error object too.
+    let o = terrastride(&[
+        "replay", log_s, "--map", map_s, "--offset", "XX=10", "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        json_of(&o)["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("no leg named")
+    );
+    let o = terrastride(&["replay", log_s, "--json"]);
+    assert!(
+        json_of(&o)["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("needs --map")
+    );
     // The reference must be a position wave.
     let o = terrastride(&[
         "replay",

@@ -1095,9 +1095,9 @@ impl RecoveredPhase {
     /// Spike screen (a Hampel-type test on five consecutive samples): the middle one is a
     /// spike, skipped and counted, if it is more than `SPIKE_FRAC` of the peak-to-peak away
     /// from both its neighbours and from the median of the four samples around it. A sample
-    /// next to a gap stays close to the neighbour on its own side and passes. Off when the
-    /// five samples span more than a third of the last accepted period (or of
-    /// `min_period_s` before one): too few samples a cycle to tell a spike from the wave.
+    /// next to a gap stays close to the neighbour on its own side and passes. Off once a
+    /// period is known if the window's shortest interval is over a twelfth of it: too few
+    /// samples a cycle to tell a spike from the wave.
     fn screen(&mut self, s: Ext) {
         self.look.push_back(s);
         let n = self.look.len();
@@ -1117,11 +1117,17 @@ impl RecoveredPhase {
             self.look[4],
         ];
         let mid = w[2].u;
-        // With fewer than about 12 samples a cycle the five samples span a third of a period
-        // or more, and a turning point differs from its neighbours as much as a spike would:
-        // the screen is off (rate-aware), so a sparse log keeps its turning points.
-        let period = self.last_valid_period.unwrap_or(self.cfg.min_period_s);
-        let sparse = w[4].t - w[0].t > period / 3.0;
+        // With fewer than 12 samples a cycle a turning point differs from its neighbours as
+        // much as a spike would: the screen is off (rate-aware), so a sparse log keeps its
+        // turning points.
+        // Judged from the shortest of the window's intervals, so that a gap does not turn the
+        // screen off; and only once a period is known.
+        let sparse = self.last_valid_period.is_some_and(|period| {
+            let dt = (0..4)
+                .map(|i| w[i + 1].t - w[i].t)
+                .fold(f64::INFINITY, f64::min);
+            12.0 * dt > period
+        });
         let spike = !sparse
             && self.p2p().is_some_and(|p2p| {
                 let thr = self.cfg.hysteresis_min.max(SPIKE_FRAC * p2p);

@@ -597,10 +597,13 @@ fn a_fast_gait_at_a_slow_rate_keeps_its_turning_points() {
         }
     }
     let n = rec.counters();
-    assert_eq!(n.spikes, 0, "{n:?}");
+    // The screen stays on until a period is known (and after a restart), then steps aside:
+    // a few turning points are screened at the start, against 204 samples with the screen on
+    // throughout.
+    assert!(n.spikes <= 20, "{n:?}");
     // At ~4 samples a cycle the sub-sample fit is coarse; most cycles must still be accepted
     // with the right period.
-    assert!(cycles.len() > 100, "{} cycles of 198; {n:?}", cycles.len());
+    assert!(cycles.len() > 150, "{} cycles of 198; {n:?}", cycles.len());
     let mut periods: Vec<f64> = cycles.iter().map(ClosedCycle::period_s).collect();
     periods.sort_by(f64::total_cmp);
     let median = periods[periods.len() / 2];

@@ -42,7 +42,8 @@ pub const PLOT_POINTS: usize = 4000;
 pub const PLOT_BIN_DEG: f64 = 5.0;
 /// Length of the time-domain panel, s from the first sample.
 pub const PLOT_TIME_WINDOW_S: f64 = 20.0;
-/// Plotted and stance-signal samples held until their cycle closes.
+/// Plot, stance and load-shape samples held until their cycle closes: at least this many,
+/// and at least twice the map's `ring_capacity` (it grows as needed, up to that).
 const PLOT_RING: usize = 1 << 17;
 /// Width of the phase bins of the stance profile, degrees.
 pub const STANCE_BIN_DEG: f64 = 5.0;
@@ -119,6 +120,9 @@ pub struct ReplaySummary {
     pub run: RunSummary,
     /// Every loaded joint's load shape per section over the run (signed mean, RMS, peak).
     pub shapes: Vec<JointShape>,
+    /// Plot, stance and load-shape samples evicted before their cycle closed (a cycle
+    /// longer than the ring holds: raise `replay.ring_capacity`); they are in no profile.
+    pub held_evicted: u64,
     /// Per leg (map order): the sections the characteristics were binned with.
     pub sections: Vec<NamedSections>,
     /// Per leg (map order): where its foot was found to lift off and touch down, from its
@@ -392,6 +396,9 @@ pub struct Replay {
     stance_of_joint: Vec<[usize; 2]>,
     stance: Vec<StanceProfile>,
     plot_ring: VecDeque<(f64, f64, Profiled)>,
+    plot_ring_capacity: usize,
+    /// Held samples evicted from the full ring before their cycle closed.
+    held_evicted: u64,
     run: RunAccumulator,
     /// Per joint and section (`[joint][section]`), the load shape's sums.
     shapes: Vec<[ShapeSums; 3]>,
@@ -473,7 +480,9 @@ impl Replay {
             reports: 0,
             plots,
             plot_of_joint,
-            plot_ring: VecDeque::with_capacity(PLOT_RING),
+            plot_ring: VecDeque::new(),
+            plot_ring_capacity: PLOT_RING.max(2 * map.ring_capacity),
+            held_evicted: 0,
             first_time_s: None,
             rng: 0x9E37_79B9_7F4A_7C15,
             map: map.clone(),
@@ -535,8 +544,9 @@ impl Replay {
 
     /// Hold a sample for the phase plot or a stance profile until its cycle closes.
     fn hold(&mut self, time_s: f64, value: f64, to: Profiled) {
-        if self.plot_ring.len() == PLOT_RING {
+        if self.plot_ring.len() >= self.plot_ring_capacity {
             self.plot_ring.pop_front();
+            self.held_evicted += 1;
         }
         self.plot_ring.push_back((time_s, value, to));
     }
@@ -668,6 +678,7 @@ impl Replay {
             periods: stats,
             reports: self.reports,
             run: self.run.finish(),
+            held_evicted: self.held_evicted,
             shapes: self
                 .map
                 .joints

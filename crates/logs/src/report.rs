@@ -212,6 +212,13 @@ pub fn write_summary_text(w: &mut impl Write, s: &ReplaySummary) -> std::io::Res
         b.rejected.duplicate,
         b.rejected.out_of_order
     )?;
+    if s.held_evicted > 0 {
+        writeln!(
+            w,
+            "warning         {} plot, stance and load-shape samples evicted before their cycle closed: the cycles are longer than the ring holds (raise [replay] ring_capacity)",
+            s.held_evicted
+        )?;
+    }
     write_run_text(w, &s.run)?;
     if !s.shapes.is_empty() {
         writeln!(

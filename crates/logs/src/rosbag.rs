@@ -1,8 +1,9 @@
 //! ROS 2 bags: `sensor_msgs/msg/JointState` in a rosbag2 MCAP file, streamed into the same
 //! [`Reading`]s as a CSV log, through the same robot map.
 //!
-//! A rosbag2 bag is a directory (`metadata.yaml` and one or more `.mcap` files) or the
-//! `.mcap` file itself; its MCAP header's profile is `ros2`. [`BagLog`] reads it with the MCAP
+//! A rosbag2 bag is a directory (`metadata.yaml` and one or more `.mcap` files, read in turn
+//! in name order) or an `.mcap` file itself; its MCAP header's profile is `ros2`. Chunks may
+//! be zstd- or lz4-compressed. [`BagLog`] reads it with the MCAP
 //! crate's streaming reader (one chunk in memory at a time, each chunk's CRC checked before any
 //! of its messages is used) and decodes each `JointState` message from CDR by hand
 //! ([`decode_joint_state`]: the message is five fields, and a CDR reader crate would bring
@@ -316,8 +317,10 @@ pub enum BagError {
 
 /// A rosbag2 bag's `JointState` messages as [`Reading`]s. See the [module
 /// documentation](self).
-pub struct BagLog<R: Read> {
-    input: R,
+pub struct BagLog {
+    input: Box<dyn Read>,
+    /// The bag's further `.mcap` files (a split recording), read in turn.
+    next_files: std::collections::VecDeque<PathBuf>,
     file: String,
     map: RobotMap,
     reader: LinearReader,
@@ -335,11 +338,12 @@ pub struct BagLog<R: Read> {
     header_seen: bool,
 }
 
-/// The `.mcap` file of a bag given as a file or a rosbag2 directory (its first `.mcap` in
-/// name order; a bag split into several files is read file by file by calling this for each).
-pub fn bag_file(path: &Path) -> Result<PathBuf, BagError> {
+/// The `.mcap` files of a bag given as a file or a rosbag2 directory: every `.mcap` in the
+/// directory in name order, numbers compared as numbers (a split recording's `NAME_0.mcap`,
+/// `NAME_1.mcap`, …, `NAME_10.mcap`).
+pub fn bag_files(path: &Path) -> Result<Vec<PathBuf>, BagError> {
     if !path.is_dir() {
-        return Ok(path.to_path_buf());
+        return Ok(vec![path.to_path_buf()]);
     }
     let io = |source| BagError::Io {
         file: path.display().to_string(),
@@ -353,10 +357,26 @@ pub fn bag_file(path: &Path) -> Result<PathBuf, BagError> {
                 .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
         })
         .collect();
-    files.sort();
-    files.into_iter().next().ok_or_else(|| BagError::NoMcap {
-        file: path.display().to_string(),
-    })
+    files.sort_by_key(|p| {
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let stem = name.trim_end_matches(".mcap").to_string();
+        let digits = stem.len() - stem.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+        let (head, num) = stem.split_at(stem.len() - digits);
+        (
+            head.to_string(),
+            num.parse::<u64>().unwrap_or(0),
+            name.clone(),
+        )
+    });
+    if files.is_empty() {
+        return Err(BagError::NoMcap {
+            file: path.display().to_string(),
+        });
+    }
+    Ok(files)
 }
 
 /// Whether an MCAP file's header names the `ros2` profile (false if it cannot be read).
@@ -381,29 +401,39 @@ pub fn is_ros2_mcap(path: &Path) -> bool {
     }
 }
 
-impl BagLog<std::io::BufReader<std::fs::File>> {
-    /// Open a bag (its `.mcap` file or its directory) for `map`; `topic` picks the
-    /// JointState topic when the bag has several.
-    pub fn open(path: &Path, map: &RobotMap, topic: Option<&str>) -> Result<Self, BagError> {
-        let file = bag_file(path)?;
-        let name = path.display().to_string();
-        let f = std::fs::File::open(&file).map_err(|source| BagError::Io {
-            file: name.clone(),
-            source,
-        })?;
-        BagLog::new(
-            std::io::BufReader::with_capacity(1 << 16, f),
-            &name,
-            map,
-            topic,
-        )
-    }
+/// Streamed: one chunk in memory at a time; a chunk's CRC (when the writer set one) checked
+/// before any of its records is handed out.
+fn reader_options() -> LinearReaderOptions {
+    LinearReaderOptions::default()
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(MAX_RECORD_BYTES)
 }
 
-impl<R: Read> BagLog<R> {
-    /// Read a bag's MCAP bytes from `input` (named `file` in errors).
+fn open_file(file: &Path) -> Result<Box<dyn Read>, BagError> {
+    let f = std::fs::File::open(file).map_err(|source| BagError::Io {
+        file: file.display().to_string(),
+        source,
+    })?;
+    Ok(Box::new(std::io::BufReader::with_capacity(1 << 16, f)))
+}
+
+impl BagLog {
+    /// Open a bag (its `.mcap` file, or its directory with every `.mcap` of a split
+    /// recording, read in turn) for `map`; `topic` picks the JointState topic when the bag
+    /// has several.
+    pub fn open(path: &Path, map: &RobotMap, topic: Option<&str>) -> Result<Self, BagError> {
+        let mut files: std::collections::VecDeque<PathBuf> = bag_files(path)?.into();
+        let first = files.pop_front().ok_or_else(|| BagError::NoMcap {
+            file: path.display().to_string(),
+        })?;
+        let mut log = BagLog::new(open_file(&first)?, &first.display().to_string(), map, topic)?;
+        log.next_files = files;
+        Ok(log)
+    }
+
+    /// Read one MCAP file's bytes from `input` (named `file` in errors).
     pub fn new(
-        input: R,
+        input: Box<dyn Read>,
         file: &str,
         map: &RobotMap,
         topic: Option<&str>,
@@ -413,17 +443,14 @@ impl<R: Read> BagLog<R> {
                 joint: map.joints[map.reference.joint].name.clone(),
             });
         }
-        let reader = LinearReader::new_with_options(
-            LinearReaderOptions::default()
-                .with_prevalidate_chunk_crcs(true)
-                .with_record_length_limit(MAX_RECORD_BYTES),
-        );
+        let reader = LinearReader::new_with_options(reader_options());
         let counters = ReadCounters {
             format: None,
             ..ReadCounters::default()
         };
         Ok(Self {
             input,
+            next_files: std::collections::VecDeque::new(),
             file: file.to_string(),
             reader,
             wanted: topic.map(str::to_string),
@@ -470,7 +497,20 @@ impl<R: Read> BagLog<R> {
         out.clear();
         loop {
             let event = match self.reader.next_event() {
-                None => return self.finish().map(|()| false),
+                None => {
+                    self.finish()?;
+                    // A split recording: the next file, with its own header and channels.
+                    let Some(next) = self.next_files.pop_front() else {
+                        return Ok(false);
+                    };
+                    self.input = open_file(&next)?;
+                    self.file = next.display().to_string();
+                    self.reader = LinearReader::new_with_options(reader_options());
+                    self.channels.clear();
+                    self.schemas.clear();
+                    self.header_seen = false;
+                    continue;
+                }
                 Some(e) => e,
             };
             let (opcode, data) = match event {

@@ -58,6 +58,24 @@ fn a_bag_replays_to_the_same_cycles_as_the_csv_of_the_same_samples() {
     )
     .unwrap();
     assert_eq!(file, from_csv);
+    // The same samples in zstd-compressed chunks (rosbag2's default for MCAP), and split over
+    // two files as a recording with a maximum duration is: the same cycles.
+    for bag in ["trot_bag_zstd", "trot_bag_split"] {
+        let cycles = bag_cycles(&fixtures().join(bag), None).unwrap();
+        assert_eq!(cycles, from_csv, "{bag}");
+    }
+    // One file of the split bag alone holds about half of them.
+    let half = bag_cycles(
+        &fixtures().join("trot_bag_split/trot_bag_split_0.mcap"),
+        None,
+    )
+    .unwrap();
+    assert!(
+        half.len() < from_csv.len() * 2 / 3,
+        "{} of {}",
+        half.len(),
+        from_csv.len()
+    );
 }
 
 #[test]
@@ -98,7 +116,9 @@ fn a_damaged_or_cut_bag_at_any_byte_is_an_error_that_names_the_file() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("cut.mcap");
     let mut checked = 0;
-    // Cut at 40 places spread over the file, and flip one byte at 40 others.
+    // Cut at 40 places spread over the file, and flip one byte at 40 others (this writer
+    // leaves chunk CRCs at 0, so a flip inside a message's float can leave a valid bag; the
+    // compressed bag's test below catches flips in its chunks).
     for k in 1..=40 {
         let at = bytes.len() * k / 41;
         for damaged in [bytes[..at].to_vec(), {
@@ -187,4 +207,73 @@ proptest! {
         m.extend(body);
         let _ = decode_joint_state(&m);
     }
+}
+
+/// The fixture bag rewritten by the MCAP crate's writer, which sets every chunk's CRC
+/// (the `rosbags` writer leaves them at 0): same profile, schemas, channels and messages.
+fn with_chunk_crcs(bag: &[u8]) -> Vec<u8> {
+    use std::collections::HashMap;
+    let mut out = std::io::Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(None)
+        .chunk_size(Some(64 << 10))
+        .create(&mut out)
+        .unwrap();
+    let mut channels: HashMap<u16, u16> = HashMap::new();
+    for m in mcap::MessageStream::new(bag).unwrap() {
+        let m = m.unwrap();
+        let id = *channels.entry(m.channel.id).or_insert_with(|| {
+            let s = m.channel.schema.as_ref().unwrap();
+            let schema = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
+            w.add_channel(
+                schema,
+                &m.channel.topic,
+                &m.channel.message_encoding,
+                &m.channel.metadata,
+            )
+            .unwrap()
+        });
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+        };
+        w.write_to_known_channel(&header, &m.data).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
+}
+
+#[test]
+fn a_flipped_byte_inside_a_chunk_with_its_crc_is_refused() {
+    let original = std::fs::read(fixtures().join("trot_bag/trot_bag.mcap")).unwrap();
+    let bytes = with_chunk_crcs(&original);
+    let dir = std::env::temp_dir().join(format!("terrastride-rosbag-crc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flipped.mcap");
+    // Unflipped, it is the same bag.
+    std::fs::write(&path, &bytes).unwrap();
+    let want = bag_cycles(&fixtures().join("trot_bag"), None).unwrap();
+    assert_eq!(bag_cycles(&path, None).unwrap(), want);
+    // The middle 80 % of the file is chunks and, between them, their message indexes (which
+    // a streaming reader does not need and skips). A flip in a chunk is refused; one in an
+    // index changes nothing read, so the bag still replays to the same cycles.
+    let mut refused = 0;
+    for k in 1..=40 {
+        let at = bytes.len() / 10 + bytes.len() * 8 / 10 * k / 41;
+        let mut b = bytes.clone();
+        b[at] ^= 0x5a;
+        std::fs::write(&path, &b).unwrap();
+        match bag_cycles(&path, None) {
+            Err(e) => {
+                assert!(e.to_string().contains("flipped.mcap"), "{e}");
+                refused += 1;
+            }
+            Ok(c) => assert_eq!(c, want, "a flip at byte {at} read as other cycles"),
+        }
+    }
+    assert!(refused >= 36, "{refused} of 40 flips refused");
 }

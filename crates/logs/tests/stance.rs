@@ -258,3 +258,26 @@ fn load_shapes_keep_the_sign_and_spread_the_characteristics_lose_for_every_loade
     assert!(summary.shapes.iter().all(|s| !s.joint.ends_with("_foot")));
     assert_eq!(summary.shapes.len(), 12);
 }
+
+#[test]
+fn a_slow_gait_at_a_high_rate_keeps_every_held_sample() {
+    // A 9 s gait logged at 1 kHz: about 160 000 held samples a cycle wait for it to close.
+    let cfg = SynthConfig {
+        duration_s: 60.0,
+        rate_hz: 1000.0,
+        period_s: 9.0,
+        load_noise_nm: 0.1, // every sample new, none a held repeat
+        contact_columns: true,
+        ..SynthConfig::default()
+    };
+    let (summary, _) = replay(cfg, &map_with_contacts(""));
+    assert_eq!(summary.held_evicted, 0);
+    assert!(
+        summary.stance.iter().all(Option::is_some),
+        "{:?}",
+        summary.stance
+    );
+    let hip = summary.shapes.iter().find(|s| s.joint == "FL_hip").unwrap();
+    let binned: u64 = hip.sections.iter().map(|s| s.samples).sum();
+    assert!(binned > 25_000, "{binned} FL_hip samples in its shape");
+}
