@@ -193,7 +193,10 @@ impl Recorder {
             .mcap
             .as_deref()
             .map(|path| {
-                McapWriter::new()
+                // Uncompressed chunks, as the log format has always been: the workspace's
+                // MCAP crate can compress (the ROS 2 bag reader needs zstd and lz4), and its
+                // default would otherwise change what `--record` writes.
+                McapWriter::with_options(foxglove::McapWriteOptions::new().compression(None))
                     .context(&ctx)
                     .create_new_buffered_file(path)
             })
