@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use terrastride_core::characteristics::Characteristic;
-use terrastride_logs::overrides::MapSource;
 use terrastride_logs::replay::{replay_bag, replay_csv};
 use terrastride_logs::runs::{Comparison, RunAccumulator, RunStat, RunSummary, compare};
 
@@ -75,12 +74,7 @@ fn read_run(file: &Path, map: Option<&str>, topic: Option<&str>) -> anyhow::Resu
                     "{name}: a CSV log or a ROS 2 bag needs --map MAP.toml (or builtin:phantomx)"
                 );
             };
-            let source = match map.strip_prefix("builtin:") {
-                Some(b) => MapSource::builtin(b)
-                    .with_context(|| format!("no built-in map {b:?} (phantomx, quadruped)"))?,
-                None => MapSource::file(Path::new(map))?,
-            };
-            let map = source.resolve(&Default::default())?;
+            let map = crate::replay::map_source(map)?.resolve(&Default::default())?;
             let mut cycles = Vec::new();
             let keep = |c: terrastride_logs::replay::ReplayCycle| {
                 if c.reference.is_some() {
@@ -140,7 +134,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
     let result = run_inner(args);
     // With --json, stdout is one JSON document whatever failed.
     if let Err(e) = &result {
-        if args.json && !*PRINTED.lock().unwrap_or_else(|e| e.into_inner()) {
+        if args.json && !PRINTED.load(std::sync::atomic::Ordering::Relaxed) {
             println!(
                 "{}",
                 serde_json::json!({ "error": { "message": format!("{e:#}") } })
@@ -151,7 +145,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<()> {
 }
 
 /// Whether stdout already holds the document (then an error after it is on stderr only).
-static PRINTED: std::sync::Mutex<bool> = std::sync::Mutex::new(false);
+static PRINTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
@@ -181,7 +175,7 @@ fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     });
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    *PRINTED.lock().unwrap_or_else(|e| e.into_inner()) = true;
+    PRINTED.store(true, std::sync::atomic::Ordering::Relaxed);
     let printed = if args.json {
         writeln!(out, "{doc}")
     } else {

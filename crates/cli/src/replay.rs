@@ -151,7 +151,8 @@ fn parse_sections(s: &str) -> Result<(Option<String>, f64, f64), String> {
     Ok((leg, parse_f64(a, "lift-off")?, parse_f64(b, "touchdown")?))
 }
 
-fn map_source(arg: &str) -> anyhow::Result<MapSource> {
+/// A map argument: `builtin:NAME` or a TOML file.
+pub(crate) fn map_source(arg: &str) -> anyhow::Result<MapSource> {
     if let Some(name) = arg.strip_prefix("builtin:") {
         return MapSource::builtin(name)
             .with_context(|| format!("no built-in map {name:?} (phantomx, quadruped)"));

@@ -135,7 +135,7 @@ fn cli_replay_errors_name_the_place_and_the_extension() {
 /// A trot at 3.3 Hz whose feet lift off a quarter cycle before the hip's turning point, with
 /// contact flags, and the quadruped map with a foot-contact joint per leg.
 fn trot_with_contacts(dir: &std::path::Path) -> (PathBuf, PathBuf) {
-    use terrastride_logs::synth::{LEGS, SynthConfig, SynthLog};
+    use terrastride_logs::synth::{SynthConfig, SynthLog};
     let cfg = SynthConfig {
         duration_s: 20.0,
         rate_hz: 400.0,
@@ -152,14 +152,12 @@ fn trot_with_contacts(dir: &std::path::Path) -> (PathBuf, PathBuf) {
     std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut csv).unwrap();
     let log = dir.join("trot.csv");
     std::fs::write(&log, csv).unwrap();
-    let mut map = terrastride_logs::map::QUADRUPED_MAP_TOML.to_string();
-    for (leg, _) in LEGS {
-        map += &format!(
-            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\" }}\n"
-        );
-    }
     let map_path = dir.join("map.toml");
-    std::fs::write(&map_path, map).unwrap();
+    std::fs::write(
+        &map_path,
+        terrastride_logs::synth::quadruped_map_with_contacts_toml(),
+    )
+    .unwrap();
     (log, map_path)
 }
 

@@ -7,11 +7,10 @@
 //! cargo run --release -- replay trot-demo/trot.csv --map trot-demo/map.toml --detect-stance --out trot-demo/out
 //! ```
 
-use std::io::Read;
+use std::io::{Read, Write};
 use std::path::PathBuf;
 
-use terrastride_logs::map::QUADRUPED_MAP_TOML;
-use terrastride_logs::synth::{LEGS, SynthConfig, SynthLog};
+use terrastride_logs::synth::{SynthConfig, SynthLog, quadruped_map_with_contacts_toml};
 
 fn main() -> std::io::Result<()> {
     let dir = PathBuf::from(
@@ -26,15 +25,10 @@ fn main() -> std::io::Result<()> {
     let mut csv = String::new();
     SynthLog::new(cfg).read_to_string(&mut csv)?;
     std::fs::write(dir.join("trot.csv"), csv)?;
-    let mut map = QUADRUPED_MAP_TOML.to_string();
-    map += "\n# Each foot's contact flag (1 on the ground): the legs' stance signal.\n";
-    for (leg, _) in LEGS {
-        map += &format!(
-            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\" }}\n"
-        );
-    }
-    std::fs::write(dir.join("map.toml"), map)?;
-    println!(
+    std::fs::write(dir.join("map.toml"), quadruped_map_with_contacts_toml())?;
+    // Not println!: a closed pipe (`| head`) is no reason to panic.
+    let _ = writeln!(
+        std::io::stdout(),
         "wrote {0}/trot.csv and {0}/map.toml; try\n  terrastride replay {0}/trot.csv --map {0}/map.toml --detect-stance",
         dir.display()
     );

@@ -763,14 +763,28 @@ pub fn replay_csv<R: Read>(
     mut on_cycle: impl FnMut(ReplayCycle),
 ) -> Result<(ReplaySummary, PhasePlotData), ReplayError> {
     let mut log = CsvLog::new(input, file, map)?;
+    let replay = drive(map, |row| log.next_row(row), &mut on_cycle)?;
+    Ok(replay.finish(log.counters().clone(), &mut on_cycle))
+}
+
+/// Push every row a reader gives (`next_row` fills it, `Ok(false)` at the end) through a new
+/// replay for `map`.
+fn drive<E>(
+    map: &RobotMap,
+    mut next_row: impl FnMut(&mut Vec<Reading>) -> Result<bool, E>,
+    on_cycle: &mut impl FnMut(ReplayCycle),
+) -> Result<Replay, ReplayError>
+where
+    ReplayError: From<E>,
+{
     let mut replay = Replay::new(map)?;
-    let mut row = Vec::with_capacity(map.joints.len() * 3);
-    while log.next_row(&mut row)? {
+    let mut row = Vec::with_capacity(map.joints.len() * Signal::COUNT);
+    while next_row(&mut row)? {
         for r in &row {
-            replay.push(r, &mut on_cycle);
+            replay.push(r, on_cycle);
         }
     }
-    Ok(replay.finish(log.counters().clone(), &mut on_cycle))
+    Ok(replay)
 }
 
 /// Replay a ROS 2 bag ([`crate::rosbag`]): its `JointState` messages on `topic` (or its only
@@ -783,12 +797,6 @@ pub fn replay_bag(
     mut on_cycle: impl FnMut(ReplayCycle),
 ) -> Result<(ReplaySummary, PhasePlotData), ReplayError> {
     let mut log = BagLog::open(path, map, topic)?;
-    let mut replay = Replay::new(map)?;
-    let mut row = Vec::with_capacity(map.joints.len() * 2);
-    while log.next_row(&mut row)? {
-        for r in &row {
-            replay.push(r, &mut on_cycle);
-        }
-    }
+    let replay = drive(map, |row| log.next_row(row), &mut on_cycle)?;
     Ok(replay.finish(log.counters().clone(), &mut on_cycle))
 }

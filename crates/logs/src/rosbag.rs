@@ -564,22 +564,22 @@ impl BagLog {
                     self.channels.insert(c.id, (c.topic, read));
                 }
                 Record::Message { header, data } => {
-                    let Some((topic, read)) = self.channels.get(&header.channel_id) else {
+                    let Some(&(_, read)) = self.channels.get(&header.channel_id) else {
                         return Err(self.damaged(mcap::McapError::UnknownChannel(
                             header.sequence,
                             header.channel_id,
                         )));
                     };
-                    if !*read {
+                    if !read {
                         continue;
                     }
-                    let topic = topic.clone();
                     let index = self.messages;
                     self.messages += 1;
+                    // The channels read are all on the chosen topic.
                     let msg = decode_joint_state(&data).map_err(|source| BagError::Message {
                         file: self.file.clone(),
                         index,
-                        topic,
+                        topic: self.chosen.clone().unwrap_or_default(),
                         source,
                     })?;
                     let stamp_ns = if msg.stamp_ns != 0 {

@@ -135,6 +135,20 @@ impl Default for SynthConfig {
     }
 }
 
+/// The built-in quadruped map (TOML) with a foot "joint" per leg carrying the log's
+/// `<leg>_contact` column as its contact signal: the map of a log written with
+/// [`SynthConfig::contact_columns`].
+pub fn quadruped_map_with_contacts_toml() -> String {
+    let mut map = crate::map::QUADRUPED_MAP_TOML.to_string();
+    map += "\n# Each foot's contact flag (1 on the ground): the legs' stance signal.\n";
+    for (leg, _) in LEGS {
+        map += &format!(
+            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\" }}\n"
+        );
+    }
+    map
+}
+
 impl SynthConfig {
     /// A trot like a real quadruped's log: 3.3 Hz, a logger at 820 rows/s over servos that
     /// update at 50 Hz (sample-and-hold), current-like load noise (0.15 N·m), position noise,

@@ -6,17 +6,15 @@
 use terrastride_core::phase::LegSections;
 use terrastride_logs::map::{QUADRUPED_MAP_TOML, RobotMap, Signal};
 use terrastride_logs::replay::{ReplayCycle, ReplaySummary, replay_csv};
-use terrastride_logs::synth::{LEGS, SynthConfig, SynthLog};
+use terrastride_logs::synth::{SynthConfig, SynthLog, quadruped_map_with_contacts_toml};
 
 /// The quadruped map with a foot-contact "joint" per leg.
 fn map_with_contacts(extra: &str) -> RobotMap {
-    let mut text = QUADRUPED_MAP_TOML.to_string();
-    for (leg, _) in LEGS {
-        text += &format!(
-            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\" }}\n"
-        );
-    }
-    text = text.replacen("[cleaning]", &format!("{extra}\n[cleaning]"), 1);
+    let text = quadruped_map_with_contacts_toml().replacen(
+        "[cleaning]",
+        &format!("{extra}\n[cleaning]"),
+        1,
+    );
     RobotMap::from_toml_str(&text, "quadruped-with-contacts.toml").unwrap()
 }
 
