@@ -32,21 +32,48 @@ def main(out: Path) -> None:
     # over two files as `ros2 bag record --max-bag-duration` does.
     write(out, "trot_bag_zstd", compress=True, split=False)
     write(out, "trot_bag_split", compress=False, split=True)
+    # The same samples with the body's speed as nav_msgs/msg/Odometry at half the rate and
+    # each foot's force as geometry_msgs/msg/WrenchStamped, and the CSV of all (speed and
+    # force rows between the joint rows, in time order).
+    write(out, "trot_bag_sensors", compress=True, split=False, odom=True)
+    # The same joint states with each foot's force as a JointState entry of its own
+    # (`<leg>_foot`, the force in `effort`), as some robots publish their foot sensors.
+    write(out, "trot_bag_feet", compress=True, split=False, feet_in_joint_states=True)
 
 
-def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, last: int | None = None) -> None:
+def odom_speed(t: float) -> float:
+    """The body's forward speed at t, m/s: 0.25 surging ±0.05 twice a gait cycle."""
+    return 0.25 + 0.05 * float(np.sin(4 * np.pi * t / PERIOD_S))
+
+
+def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, last: int | None = None, odom: bool = False, feet_in_joint_states: bool = False) -> None:
     rng = np.random.default_rng(17)
     ts = get_typestore(Stores.ROS2_HUMBLE)
     JointState = ts.types["sensor_msgs/msg/JointState"]
     Header = ts.types["std_msgs/msg/Header"]
     Time = ts.types["builtin_interfaces/msg/Time"]
     String = ts.types["std_msgs/msg/String"]
+    Odometry = ts.types["nav_msgs/msg/Odometry"]
+    PoseWithCovariance = ts.types["geometry_msgs/msg/PoseWithCovariance"]
+    TwistWithCovariance = ts.types["geometry_msgs/msg/TwistWithCovariance"]
+    Pose = ts.types["geometry_msgs/msg/Pose"]
+    Twist = ts.types["geometry_msgs/msg/Twist"]
+    Point = ts.types["geometry_msgs/msg/Point"]
+    Quaternion = ts.types["geometry_msgs/msg/Quaternion"]
+    Vector3 = ts.types["geometry_msgs/msg/Vector3"]
+    WrenchStamped = ts.types["geometry_msgs/msg/WrenchStamped"]
+    Wrench = ts.types["geometry_msgs/msg/Wrench"]
     names = [f"{leg}_{j}" for leg, _ in LEGS for j in JOINTS]
+    if feet_in_joint_states:
+        names += [f"{leg}_foot" for leg, _ in LEGS]
     bag = out / name
     shutil.rmtree(bag, ignore_errors=True)
     csv_cols = ["time_ns"]
     for leg, _ in LEGS:
         csv_cols += [f"{leg}_abd_load", f"{leg}_hip_load", f"{leg}_hip_position", f"{leg}_knee_load"]
+    if odom:
+        csv_cols.append("body_speed")
+        csv_cols += [f"{leg}_contact" for leg, _ in LEGS]
     rows = [",".join(csv_cols)]
     if split:
         # rosbags writes one file a bag: write the halves as two bags, then put the second's
@@ -58,6 +85,8 @@ def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, las
     with writer as w:
         js = w.add_connection("/joint_states", JointState.__msgtype__, typestore=ts)
         other = w.add_connection("/chatter", String.__msgtype__, typestore=ts)
+        odom_conn = w.add_connection("/odom", Odometry.__msgtype__, typestore=ts) if odom else None
+        feet = {leg: w.add_connection(f"/{leg}_foot/wrench", WrenchStamped.__msgtype__, typestore=ts) for leg, _ in LEGS} if odom else {}
         for i in range(DURATION_S * RATE_HZ):
             # Every message is made (the random stream stays the same), written if in range.
             keep = i >= first and (last is None or i < last)
@@ -80,6 +109,12 @@ def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, las
                     velocity.append(0.0)
                     effort.append(float(e))
                     row[f"{leg}_{j}"] = (float(p), float(e))
+            if feet_in_joint_states:
+                for leg, offset in LEGS:
+                    psi = (t / PERIOD_S + offset) % 1.0
+                    position.append(0.0)
+                    velocity.append(0.0)
+                    effort.append(20.0 if psi >= 0.5 else 0.0)
             msg = JointState(
                 header=Header(stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="base_link"),
                 name=names,
@@ -99,9 +134,45 @@ def write(out: Path, name: str, compress: bool, split: bool, first: int = 0, las
                     repr(row[f"{leg}_hip"][0]),
                     repr(row[f"{leg}_knee"][1]),
                 ]
+            if odom:
+                cells += [""] * (1 + len(LEGS))
             rows.append(",".join(cells))
-    if name == "trot_bag":
-        (out / "trot_bag.csv").write_text("\n".join(rows) + "\n")
+            if odom and keep and i % 2 == 0:
+                # 3 ms after the joint states, before the next ones (at least 8 ms later).
+                o_ns = t_ns + 3_000_000
+                v = odom_speed((o_ns - START_NS) * 1e-9)
+                msg = Odometry(
+                    header=Header(stamp=Time(sec=o_ns // 10**9, nanosec=o_ns % 10**9), frame_id="odom"),
+                    child_frame_id="base_link",
+                    pose=PoseWithCovariance(
+                        pose=Pose(position=Point(x=0.0, y=0.0, z=0.1), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                        covariance=np.zeros(36),
+                    ),
+                    twist=TwistWithCovariance(
+                        twist=Twist(linear=Vector3(x=v, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.01)),
+                        covariance=np.full(36, 0.001),
+                    ),
+                )
+                w.write(odom_conn, o_ns, ts.serialize_cdr(msg, Odometry.__msgtype__))
+                rows.append(",".join([str(o_ns)] + [""] * (len(csv_cols) - 2 - len(LEGS)) + [repr(v)] + [""] * len(LEGS)))
+            if odom and keep:
+                # Each foot's force 5 ms after the joint states: 20 N on the ground (the second
+                # half of the leg's cycle), 0 in the air, as one sensor row of the CSV.
+                f_ns = t_ns + 5_000_000
+                ft = (f_ns - START_NS) * 1e-9
+                forces = []
+                for leg, offset in LEGS:
+                    psi = (ft / PERIOD_S + offset) % 1.0
+                    fz = 20.0 if psi >= 0.5 else 0.0
+                    forces.append(fz)
+                    msg = WrenchStamped(
+                        header=Header(stamp=Time(sec=f_ns // 10**9, nanosec=f_ns % 10**9), frame_id=f"{leg}_foot"),
+                        wrench=Wrench(force=Vector3(x=0.0, y=0.0, z=fz), torque=Vector3(x=0.0, y=0.0, z=0.0)),
+                    )
+                    w.write(feet[leg], f_ns, ts.serialize_cdr(msg, WrenchStamped.__msgtype__))
+                rows.append(",".join([str(f_ns)] + [""] * (len(csv_cols) - 1 - len(LEGS)) + [repr(f) for f in forces]))
+    if name in ("trot_bag", "trot_bag_sensors"):
+        (out / f"{name}.csv").write_text("\n".join(rows) + "\n")
 
 
 def write_split(out: Path, name: str) -> None:

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use terrastride_core::characteristics::Characteristic;
 use terrastride_logs::replay::{replay_bag, replay_csv};
+use terrastride_logs::rosbag::BagTopics;
 use terrastride_logs::runs::{Comparison, RunAccumulator, RunStat, RunSummary, compare};
 
 /// Compare runs.
@@ -24,6 +25,10 @@ pub struct CompareArgs {
     /// The ROS 2 bags' `sensor_msgs/msg/JointState` topic (default: each bag's only one).
     #[arg(long, value_name = "TOPIC")]
     pub topic: Option<String>,
+    /// The ROS 2 bags' `nav_msgs/msg/Odometry` topic for the body's speed (default: each
+    /// bag's only one, read where the map carries a `speed` signal).
+    #[arg(long, value_name = "TOPIC")]
+    pub odom_topic: Option<String>,
     /// Also compare the first and the second half of each run (by cycles): a run whose halves
     /// are as far apart as two runs are is not one ground.
     #[arg(long)]
@@ -58,7 +63,7 @@ impl Run {
     }
 }
 
-fn read_run(file: &Path, map: Option<&str>, topic: Option<&str>) -> anyhow::Result<Run> {
+fn read_run(file: &Path, map: Option<&str>, topics: BagTopics) -> anyhow::Result<Run> {
     let name = file.display().to_string();
     let ext = file
         .extension()
@@ -82,7 +87,7 @@ fn read_run(file: &Path, map: Option<&str>, topic: Option<&str>) -> anyhow::Resu
                 }
             };
             let (summary, _) = if is_bag {
-                replay_bag(file, &map, topic, keep)?
+                replay_bag(file, &map, topics, keep)?
             } else {
                 let input =
                     std::fs::File::open(file).with_context(|| format!("cannot open {name}"))?;
@@ -153,7 +158,11 @@ fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     }
     let mut runs: Vec<(String, RunSummary)> = Vec::new();
     for f in &args.files {
-        let run = read_run(f, args.map.as_deref(), args.topic.as_deref())?;
+        let topics = BagTopics {
+            joint_states: args.topic.as_deref(),
+            odometry: args.odom_topic.as_deref(),
+        };
+        let run = read_run(f, args.map.as_deref(), topics)?;
         let n = run.cycles.len();
         if args.halves {
             if n < 4 {

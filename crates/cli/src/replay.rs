@@ -13,6 +13,7 @@ use terrastride_logs::map::{RobotMap, Signal};
 use terrastride_logs::overrides::{MapOverrides, MapSource};
 use terrastride_logs::replay::{PhasePlotData, ReplayCycle, ReplaySummary, replay_bag, replay_csv};
 use terrastride_logs::report;
+use terrastride_logs::rosbag::BagTopics;
 
 /// Replay a recorded log.
 #[derive(clap::Args, Debug)]
@@ -59,6 +60,10 @@ pub struct ReplayArgs {
     /// one).
     #[arg(long, value_name = "TOPIC")]
     pub topic: Option<String>,
+    /// ROS 2 bag: the `nav_msgs/msg/Odometry` topic that gives the body's speed (default: the
+    /// bag's only one, read where the map carries a `speed` signal).
+    #[arg(long, value_name = "TOPIC")]
+    pub odom_topic: Option<String>,
     /// CSV: write the map in use (with the changes above and any stance found) to this new
     /// TOML file, to give as --map next time.
     #[arg(long, value_name = "PATH")]
@@ -185,9 +190,9 @@ fn run_any(args: &ReplayArgs) -> anyhow::Result<()> {
         .map(str::to_ascii_lowercase);
     let is_bag = args.file.is_dir()
         || (ext.as_deref() == Some("mcap") && terrastride_logs::rosbag::is_ros2_mcap(&args.file));
-    if args.topic.is_some() && !is_bag {
+    if (args.topic.is_some() || args.odom_topic.is_some()) && !is_bag {
         bail!(
-            "--topic picks a ROS 2 bag's JointState topic; {} is not a ROS 2 bag",
+            "--topic and --odom-topic pick a ROS 2 bag's topics; {} is not a ROS 2 bag",
             args.file.display()
         );
     }
@@ -241,7 +246,10 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
     let mut overrides = args.overrides();
     let mut map = source.resolve(&overrides)?;
     let file_name = args.file.display().to_string();
-    let topic = args.topic.as_deref();
+    let topics = BagTopics {
+        joint_states: args.topic.as_deref(),
+        odometry: args.odom_topic.as_deref(),
+    };
     // One pass over the log through `map`, whatever its kind.
     let replay_with = |map: &RobotMap,
                        on_cycle: &mut dyn FnMut(ReplayCycle)|
@@ -253,7 +261,7 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
                 let input = std::io::BufReader::with_capacity(1 << 16, input);
                 replay_csv(input, &file_name, map, on_cycle)?
             }
-            LogKind::Bag => replay_bag(&args.file, map, topic, on_cycle)?,
+            LogKind::Bag => replay_bag(&args.file, map, topics, on_cycle)?,
         })
     };
     if let Some(path) = &args.write_map {

@@ -371,3 +371,58 @@ fn a_ros2_bag_replays_and_compares_like_the_csv_of_the_same_samples() {
     let o = terrastride(&["replay", csv_s, "--map", map_s, "--topic", "/joint_states"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not a ROS 2 bag"));
 }
+
+#[test]
+fn a_log_with_the_body_speed_reports_metres_walked_in_text_csv_and_json() {
+    use terrastride_logs::map::QUADRUPED_MAP_TOML;
+    use terrastride_logs::synth::{SynthConfig, SynthLog, with_body_speed_toml};
+    let dir = tmp("walked");
+    let cfg = SynthConfig {
+        duration_s: 20.0,
+        speed_mps: Some(0.4),
+        ..SynthConfig::default()
+    };
+    let mut csv = String::new();
+    std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut csv).unwrap();
+    let log = dir.join("walk.csv");
+    std::fs::write(&log, csv).unwrap();
+    let map = dir.join("map.toml");
+    std::fs::write(&map, with_body_speed_toml(QUADRUPED_MAP_TOML)).unwrap();
+    let (log, map) = (log.to_str().unwrap(), map.to_str().unwrap());
+    let out = dir.join("out");
+    let o = terrastride(&["replay", log, "--map", map, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    // 0.4 m/s over a 1 s cycle.
+    assert!(text.contains(", walked 0.400 m"), "{text}");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("walked "))
+        .expect("a walked line");
+    assert!(line.contains("(0.4000 m a cycle; 0 standing)"), "{line}");
+    // cycles.csv ends each row with the metres walked.
+    let rows = std::fs::read_to_string(out.join("cycles.csv")).unwrap();
+    assert!(rows.lines().next().unwrap().ends_with(",distance_m"));
+    let walked: Vec<f64> = rows
+        .lines()
+        .skip(1)
+        .filter_map(|r| r.rsplit(',').next()?.parse().ok())
+        .collect();
+    assert!(
+        walked.len() > 40 && walked.iter().all(|d| (d - 0.4).abs() < 2e-3),
+        "{walked:?}"
+    );
+    let o = terrastride(&["replay", log, "--map", map, "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let w = &j["summary"]["run"]["walked"];
+    assert!(
+        (w["mean_stride_m"].as_f64().unwrap() - 0.4).abs() < 2e-3,
+        "{w}"
+    );
+    assert!(j["cycles"][3]["distance_m"].as_f64().is_some());
+    // --odom-topic is for ROS 2 bags.
+    let o = terrastride(&["replay", log, "--map", map, "--odom-topic", "/odom"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a ROS 2 bag"));
+    std::fs::remove_dir_all(&dir).ok();
+}

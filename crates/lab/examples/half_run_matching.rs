@@ -6,20 +6,25 @@
 //! ground (any seed). Two feature sets on the same halves:
 //!
 //! * **characteristics**: the robot's run means of slippage, sinkage and resistance;
-//! * **with load shape**: those and every loaded joint's signed mean and RMS per section,
-//!   pooled over the legs (`replay`'s load shape);
+//! * **per leg**: each leg's run means of the three (a robot value needs every leg in its
+//!   cycle, a leg's does not, so sparse logs keep more cycles);
+//! * **`compare`**: the nearest by `terrastride compare`'s distance (Cohen's d of the robot
+//!   values over the two halves' own cycle-to-cycle spread), no z-scoring;
+//! * **with load shape**: the characteristics and every loaded joint's signed mean and RMS
+//!   per section, pooled over the legs (`replay`'s load shape);
 //! * **naive profile**: the mean |load| of each joint role (coxa, femur, tibia) in each
 //!   section (lift, lower, support), pooled over the legs — 9 numbers, no model.
 //!
 //! Two sets of logs, each at the logger's own rate and at 20 Hz with 30 % of the samples
 //! dropped: the simulated PhantomX on the four built-in terrains (`walk --csv`, 3 seeds, 40 s)
-//! and synthetic trots at 3.3 Hz on four synthetic grounds close together (5 seeds, 40 s; at
-//! 20 Hz, 120 s).
+//! and synthetic trots at 3.3 Hz on four synthetic grounds close together (`--seeds N` each,
+//! default 15; 40 s, at 20 Hz 120 s).
 //!
 //! ```sh
-//! cargo run --release -p terrastride-lab --example half_run_matching [-- --synthetic]
+//! cargo run --release -p terrastride-lab --example half_run_matching [-- --synthetic] [--seeds N]
 //! ```
 
+use terrastride_core::characteristics::Characteristic;
 use terrastride_core::phase::Section;
 use terrastride_core::telemetry::JointRole;
 use terrastride_gait::cpg::GaitParams;
@@ -27,16 +32,19 @@ use terrastride_lab::csv_log::CsvRecorder;
 use terrastride_lab::walk::{WalkSpec, walk_on_sim};
 use terrastride_logs::map::{QUADRUPED_MAP_TOML, RobotMap};
 use terrastride_logs::replay::replay_csv;
+use terrastride_logs::runs::{RunSummary, compare};
 use terrastride_logs::synth::{SynthConfig, SynthLoads, SynthLog};
 use terrastride_sim::hexapod::TelemetryConfig;
 use terrastride_sim::terrain::Terrain;
 
-/// One half of a run: its ground and its two feature vectors.
+/// One half of a run: its ground, its feature vectors and its run summary.
 struct Half {
     ground: usize,
     characteristics: Vec<f64>,
+    per_leg: Vec<f64>,
     profile: Vec<f64>,
     shape: Vec<f64>,
+    summary: RunSummary,
 }
 
 /// The two halves of a CSV log (the header and comment lines kept in both), cut at the
@@ -72,12 +80,18 @@ fn halves(csv: &str) -> (String, String) {
     (a, b)
 }
 
-/// Features of one half: the characteristics' run means, and the naive profile from the
-/// phase plot's mean load per 5° of every role joint.
-fn features(csv: &str, map: &RobotMap) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+/// Features of one half: the characteristics' run means (robot and per leg), the load shape,
+/// and the naive profile from the phase plot's mean load per 5° of every role joint.
+fn features(csv: &str, map: &RobotMap, ground: usize) -> Option<Half> {
     let (summary, plot) = replay_csv(csv.as_bytes(), "half.csv", map, |_| {}).ok()?;
     let r = &summary.run.robot;
     let characteristics = vec![r.slippage?.mean, r.sinkage?.mean, r.resistance?.mean];
+    let mut per_leg = Vec::new();
+    for leg in &summary.run.legs {
+        for ch in Characteristic::ALL {
+            per_leg.push(leg.values.get(ch).as_ref()?.mean);
+        }
+    }
     let mut profile = Vec::new();
     for role in JointRole::ALL {
         for section in Section::ALL {
@@ -131,7 +145,14 @@ fn features(csv: &str, map: &RobotMap) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)>
             }
         }
     }
-    Some((characteristics, profile, shape))
+    Some(Half {
+        ground,
+        characteristics,
+        per_leg,
+        profile,
+        shape,
+        summary: summary.run,
+    })
 }
 
 /// Share of first halves whose nearest second half (z-scored features) is on the same ground.
@@ -169,27 +190,44 @@ fn matched(first: &[Half], second: &[Half], pick: impl Fn(&Half) -> &Vec<f64>) -
     (right, first.len())
 }
 
+/// First halves whose nearest second half by `compare`'s distance is on the same ground.
+fn matched_by_compare(first: &[Half], second: &[Half]) -> usize {
+    let runs: Vec<(String, RunSummary)> = first
+        .iter()
+        .chain(second)
+        .enumerate()
+        .map(|(i, h)| (i.to_string(), h.summary.clone()))
+        .collect();
+    let c = compare(&runs, 0.05);
+    let n = first.len();
+    (0..n)
+        .filter(|&a| {
+            let nearest = (0..second.len())
+                .filter(|&b| c.distance[a][n + b].is_finite())
+                .min_by(|&x, &y| c.distance[a][n + x].total_cmp(&c.distance[a][n + y]));
+            nearest.map(|b| second[b].ground) == Some(first[a].ground)
+        })
+        .count()
+}
+
 fn evaluate(label: &str, logs: &[(usize, String)], map: &RobotMap) {
     let (mut first, mut second) = (Vec::new(), Vec::new());
     for (ground, csv) in logs {
         let (a, b) = halves(csv);
         for (half, out) in [(a, &mut first), (b, &mut second)] {
-            match features(&half, map) {
-                Some((characteristics, profile, shape)) => out.push(Half {
-                    ground: *ground,
-                    characteristics,
-                    profile,
-                    shape,
-                }),
+            match features(&half, map, *ground) {
+                Some(h) => out.push(h),
                 None => eprintln!("{label}: a half without characteristics, left out"),
             }
         }
     }
     let (c, n) = matched(&first, &second, |h| &h.characteristics);
-    let (p, _) = matched(&first, &second, |h| &h.profile);
+    let (l, _) = matched(&first, &second, |h| &h.per_leg);
+    let k = matched_by_compare(&first, &second);
     let (s, _) = matched(&first, &second, |h| &h.shape);
+    let (p, _) = matched(&first, &second, |h| &h.profile);
     println!(
-        "{label:<58} characteristics {c:>2} of {n}   with load shape {s:>2} of {n}   naive profile {p:>2} of {n}"
+        "{label:<52} characteristics {c:>2}  per leg {l:>2}  compare {k:>2}  with load shape {s:>2}  naive profile {p:>2}  (of {n})"
     );
 }
 
@@ -215,7 +253,7 @@ fn sim_logs(telemetry: TelemetryConfig) -> Vec<(usize, String)> {
     logs
 }
 
-fn synth_logs(sparse: bool) -> Vec<(usize, String)> {
+fn synth_logs(sparse: bool, seeds: u64) -> Vec<(usize, String)> {
     let base = SynthLoads::default();
     // Four grounds close together: firm, 3 % more slippery, 2 % softer, 6 % draggier (the
     // load noise is 0.4 N·m a sample).
@@ -236,7 +274,7 @@ fn synth_logs(sparse: bool) -> Vec<(usize, String)> {
     ];
     let mut logs = Vec::new();
     for (g, loads) in grounds.into_iter().enumerate() {
-        for seed in 1..=5 {
+        for seed in 1..=seeds {
             let mut cfg = SynthConfig::fast_trot(100 * g as u64 + seed);
             cfg.loads = loads;
             cfg.load_noise_nm = 0.4;
@@ -270,6 +308,17 @@ fn main() {
     );
     let phantomx = RobotMap::from_toml_str(&text, "phantomx-all-plotted.toml").unwrap();
     let paper = TelemetryConfig::paper();
+    let args: Vec<String> = std::env::args().collect();
+    let seeds = match args.iter().position(|a| a == "--seeds") {
+        Some(i) => match args.get(i + 1).and_then(|s| s.parse::<u64>().ok()) {
+            Some(n) if n >= 1 => n,
+            _ => {
+                eprintln!("--seeds takes a whole number of seeds per ground, at least 1");
+                std::process::exit(2);
+            }
+        },
+        None => 15,
+    };
     // `--synthetic`: the synthetic trots only (seconds, where the simulator takes minutes).
     if !std::env::args().any(|a| a == "--synthetic") {
         evaluate(
@@ -295,13 +344,13 @@ fn main() {
     );
     let quadruped = RobotMap::from_toml_str(&text, "quadruped-trot.toml").unwrap();
     evaluate(
-        "synthetic 3.3 Hz trots, 4 grounds × 5 seeds, 820 rows/s",
-        &synth_logs(false),
+        &format!("synthetic 3.3 Hz trots, 4 grounds × {seeds} seeds, 820 rows/s"),
+        &synth_logs(false, seeds),
         &quadruped,
     );
     evaluate(
         "synthetic trots at 20 Hz, 30 % drops (120 s)",
-        &synth_logs(true),
+        &synth_logs(true, seeds),
         &quadruped,
     );
 }

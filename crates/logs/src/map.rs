@@ -20,6 +20,7 @@
 //! position_kind = "position"
 //! goal_kind = "goal"
 //! contact_kind = "contact"
+//! speed_kind = "speed"
 //!
 //! [reference]                    # the gait-phase reference (paper §3.1)
 //! joint = "FL_hip"               # a joint of [[joints]]
@@ -42,13 +43,19 @@
 //!
 //! [[joints]]
 //! name = "FL_hip"                # unique; long format: the value in the joint column
-//! leg = "FL"                     # a leg of [[legs]]
+//! leg = "FL"                     # a leg of [[legs]] (omitted on a joint that carries
+//!                                # only the body's speed)
 //! role = "coxa"                  # "coxa" (fore–aft swing: resistance, slippage),
 //!                                # "femur" (lift: sinkage), "tibia", or "ignore"
 //! load = { unit = "N·m" }        # the joint's signals; each optional, see below
 //! position = { unit = "rad" }
 //! goal = { unit = "rad" }
-//! contact = { unit = "1" }       # the leg's foot contact: "1" (flag) or "N" (force)
+//! contact = { unit = "1" }       # the leg's foot contact: "1" (flag) or "N" (force);
+//!                                # ROS 2 bags: `topic = "/FL_foot/wrench"` reads it from
+//!                                # a geometry_msgs/msg/WrenchStamped (|force|, N)
+//! # speed = { unit = "m/s" }     # the body's forward speed (on one joint of the map; a
+//!                                # role = "ignore" joint named "body" reads best): "m/s",
+//!                                # "mm/s" or "km/h"; adds the characteristics per metre
 //!
 //! [cleaning]
 //! held_repeats = "keep"          # "keep" or "drop" a value equal to the signal's previous
@@ -110,15 +117,21 @@ pub enum Signal {
     /// (set a force sensor's noise threshold as the signal's `zero`). Put it on any joint of the
     /// leg (a joint with `role = "ignore"` named after the foot reads best).
     Contact,
+    /// The body's forward speed over the ground, m/s (odometry, a speed estimate): a signal
+    /// of the robot, not of the joint, so at most one joint carries it (a joint with
+    /// `role = "ignore"` named `body` reads best). With it, the characteristics are also
+    /// given per metre walked.
+    Speed,
 }
 
 impl Signal {
     /// All signals, in index order.
-    pub const ALL: [Signal; 4] = [
+    pub const ALL: [Signal; 5] = [
         Signal::Load,
         Signal::Position,
         Signal::Goal,
         Signal::Contact,
+        Signal::Speed,
     ];
 
     /// Number of signals.
@@ -131,6 +144,7 @@ impl Signal {
             Signal::Position => 1,
             Signal::Goal => 2,
             Signal::Contact => 3,
+            Signal::Speed => 4,
         }
     }
 
@@ -141,6 +155,7 @@ impl Signal {
             Signal::Position => "position",
             Signal::Goal => "goal",
             Signal::Contact => "contact",
+            Signal::Speed => "speed",
         }
     }
 }
@@ -229,6 +244,10 @@ fn ax12_integer(raw: f64, max: u16) -> Option<u16> {
 pub struct SignalMap {
     /// Wide format: the column name.
     pub column: String,
+    /// ROS 2 bags, a contact signal only: the `geometry_msgs/msg/WrenchStamped` topic whose
+    /// force magnitude is the foot's force (else the contact comes from the JointState's
+    /// `effort` of the joint's name).
+    pub topic: Option<String>,
     /// The unit as written in the map.
     pub unit: String,
     /// Raw → SI.
@@ -315,6 +334,8 @@ pub struct LongColumns {
     pub goal_kind: String,
     /// Kind name of foot contacts.
     pub contact_kind: String,
+    /// Kind name of the body's speed.
+    pub speed_kind: String,
 }
 
 impl Default for LongColumns {
@@ -327,6 +348,7 @@ impl Default for LongColumns {
             position_kind: "position".into(),
             goal_kind: "goal".into(),
             contact_kind: "contact".into(),
+            speed_kind: "speed".into(),
         }
     }
 }
@@ -342,6 +364,8 @@ impl LongColumns {
             Some(Signal::Goal)
         } else if kind == self.contact_kind {
             Some(Signal::Contact)
+        } else if kind == self.speed_kind {
+            Some(Signal::Speed)
         } else {
             None
         }
@@ -354,6 +378,7 @@ impl LongColumns {
             Signal::Position => &self.position_kind,
             Signal::Goal => &self.goal_kind,
             Signal::Contact => &self.contact_kind,
+            Signal::Speed => &self.speed_kind,
         }
     }
 }
@@ -502,12 +527,13 @@ struct LegFile {
 #[serde(deny_unknown_fields)]
 struct JointFile {
     name: String,
-    leg: String,
+    leg: Option<String>,
     role: RoleFile,
     load: Option<SignalFile>,
     position: Option<SignalFile>,
     goal: Option<SignalFile>,
     contact: Option<SignalFile>,
+    speed: Option<SignalFile>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq)]
@@ -523,6 +549,7 @@ enum RoleFile {
 #[serde(deny_unknown_fields)]
 struct SignalFile {
     column: Option<String>,
+    topic: Option<String>,
     unit: Option<String>,
     #[serde(default = "one")]
     scale: f64,
@@ -665,9 +692,27 @@ impl RobotMap {
         columns.insert(f.time.column.clone());
         for (i, j) in f.joints.iter().enumerate() {
             let field = |s: &str| format!("joints[{i}] ({}).{s}", j.name);
-            let leg = *leg_index
-                .get(&j.leg)
-                .ok_or_else(|| bad(&field("leg"), format!("no leg named {:?}", j.leg)))?;
+            // A joint of no leg carries the body's speed only; it is booked on the first leg.
+            let leg = match &j.leg {
+                Some(name) => *leg_index
+                    .get(name)
+                    .ok_or_else(|| bad(&field("leg"), format!("no leg named {name:?}")))?,
+                None if j.role == RoleFile::Ignore
+                    && j.speed.is_some()
+                    && j.load.is_none()
+                    && j.position.is_none()
+                    && j.goal.is_none()
+                    && j.contact.is_none() =>
+                {
+                    0
+                }
+                None => {
+                    return Err(bad(
+                        &field("leg"),
+                        "missing: only a joint with role = \"ignore\" that carries the body's speed alone may have no leg".into(),
+                    ));
+                }
+            };
             let role = match j.role {
                 RoleFile::Coxa => Some(JointRole::Coxa),
                 RoleFile::Femur => Some(JointRole::Femur),
@@ -678,19 +723,20 @@ impl RobotMap {
                 if !roles_taken.insert((leg, r)) {
                     return Err(bad(
                         &field("role"),
-                        format!("leg {:?} has two {} joints", j.leg, r.name()),
+                        format!("leg {:?} has two {} joints", legs[leg].name, r.name()),
                     ));
                 }
             }
             if joint_index.insert(j.name.clone(), i).is_some() {
                 return Err(bad("joints", format!("joint {:?} given twice", j.name)));
             }
-            let mut signals: [Option<SignalMap>; Signal::COUNT] = [None, None, None, None];
+            let mut signals: [Option<SignalMap>; Signal::COUNT] = [None, None, None, None, None];
             for (sig, spec) in [
                 (Signal::Load, &j.load),
                 (Signal::Position, &j.position),
                 (Signal::Goal, &j.goal),
                 (Signal::Contact, &j.contact),
+                (Signal::Speed, &j.speed),
             ] {
                 let Some(spec) = spec else { continue };
                 let fname = field(sig.name());
@@ -710,6 +756,7 @@ impl RobotMap {
                 let unit = spec.unit.clone().unwrap_or_else(|| match sig {
                     Signal::Load => "N·m".into(),
                     Signal::Contact => "1".into(),
+                    Signal::Speed => "m/s".into(),
                     _ => "rad".into(),
                 });
                 let linear = |u: f64| Conversion::Linear {
@@ -727,17 +774,28 @@ impl RobotMap {
                         Conversion::Ax12Position { scale: spec.scale }
                     }
                     (Signal::Contact, "1" | "N") => linear(1.0),
+                    (Signal::Speed, "m/s") => linear(1.0),
+                    (Signal::Speed, "mm/s") => linear(1e-3),
+                    (Signal::Speed, "km/h") => linear(1.0 / 3.6),
                     (_, u) => {
                         let known = match sig {
                             Signal::Load => "N·m, mN·m, ax12",
                             Signal::Contact => "1 (a contact flag), N (a foot force)",
+                            Signal::Speed => "m/s, mm/s, km/h",
                             _ => "rad, mrad, deg, ax12",
                         };
                         return Err(bad(&fname, format!("unknown unit {u:?} ({known})")));
                     }
                 };
+                if spec.topic.is_some() && sig != Signal::Contact {
+                    return Err(bad(
+                        &fname,
+                        "topic is for a contact signal (a ROS 2 bag's geometry_msgs/msg/WrenchStamped foot force)".into(),
+                    ));
+                }
                 signals[sig.index()] = Some(SignalMap {
                     column,
+                    topic: spec.topic.clone(),
                     unit,
                     conversion,
                 });
@@ -755,11 +813,26 @@ impl RobotMap {
                 signals,
             });
         }
+        let speed_joints: Vec<&str> = joints
+            .iter()
+            .filter(|j| j.signals[Signal::Speed.index()].is_some())
+            .map(|j| j.name.as_str())
+            .collect();
+        if speed_joints.len() > 1 {
+            return Err(bad(
+                "joints",
+                format!(
+                    "the body's speed is on {} joints ({}): it is one signal of the robot, give it on one",
+                    speed_joints.len(),
+                    speed_joints.join(", ")
+                ),
+            ));
+        }
         let r = &f.reference;
         let ref_joint = *joint_index
             .get(&r.joint)
             .ok_or_else(|| bad("reference.joint", format!("no joint named {:?}", r.joint)))?;
-        if matches!(r.signal, Signal::Load | Signal::Contact) {
+        if matches!(r.signal, Signal::Load | Signal::Contact | Signal::Speed) {
             return Err(bad(
                 "reference.signal",
                 "the reference is a position wave: \"goal\" or \"position\"".into(),
@@ -857,6 +930,13 @@ impl RobotMap {
     /// Each leg's sections, in leg order (for the binner).
     pub fn leg_sections(&self) -> Vec<LegSections> {
         self.legs.iter().map(|l| l.sections).collect()
+    }
+
+    /// The joint that carries the body's speed, if any.
+    pub fn speed_joint(&self) -> Option<usize> {
+        self.joints
+            .iter()
+            .position(|j| j.signals[Signal::Speed.index()].is_some())
     }
 
     /// The joint with this name.

@@ -33,8 +33,8 @@ use terrastride_core::telemetry::{JointRole, ServoSample};
 
 use crate::map::{RobotMap, Signal};
 use crate::reader::{CsvLog, LogError, ReadCounters, Reading};
-use crate::rosbag::{BagError, BagLog};
-use crate::runs::{RunAccumulator, RunSummary};
+use crate::rosbag::{BagError, BagLog, BagTopics};
+use crate::runs::{RunAccumulator, RunSummary, distance_walked_m};
 
 /// Points per plotted joint in the phase plot (reservoir sample).
 pub const PLOT_POINTS: usize = 4000;
@@ -61,6 +61,9 @@ pub struct ReplayCycle {
     pub reference: Option<ClosedCycle>,
     /// The characteristics (per leg and robot, 95 % intervals, sample counts).
     pub characteristics: CycleCharacteristics,
+    /// Distance walked over the reference cycle, m, where the map has the body's speed and
+    /// its samples cover the cycle (see [`crate::runs::Walked`]).
+    pub distance_m: Option<f64>,
 }
 
 /// Why a replay could not run.
@@ -404,6 +407,8 @@ pub struct Replay {
     shapes: Vec<[ShapeSums; 3]>,
     first_time_s: Option<f64>,
     rng: u64,
+    /// The body's speed samples `(time s, |v| m/s)` not yet past a closed cycle.
+    speed: VecDeque<(f64, f64)>,
 }
 
 impl Replay {
@@ -485,6 +490,7 @@ impl Replay {
             held_evicted: 0,
             first_time_s: None,
             rng: 0x9E37_79B9_7F4A_7C15,
+            speed: VecDeque::new(),
             map: map.clone(),
         })
     }
@@ -515,6 +521,13 @@ impl Replay {
                 _ => r.value,
             };
             self.hold(r.time_s, v, Profiled::Stance(stance_slot));
+        }
+        if r.signal == Signal::Speed && r.value.is_finite() {
+            if self.speed.len() >= self.plot_ring_capacity {
+                self.speed.pop_front();
+                self.held_evicted += 1;
+            }
+            self.speed.push_back((r.time_s, r.value.abs()));
         }
         if r.signal == Signal::Load {
             if let Some(role) = joint_role {
@@ -555,15 +568,29 @@ impl Replay {
         while let Some(c) = self.phase.pop_closed() {
             self.cycles.push(c);
             self.phase_plot(&c);
+            let walked = distance_walked_m(
+                self.speed.iter(),
+                c.start_s,
+                c.end_s,
+                self.map.cleaning.gap_s,
+            );
+            // Keep the last sample before the cycle's end: the next cycle interpolates from it.
+            while self.speed.len() > 1 && self.speed[1].0 <= c.end_s {
+                self.speed.pop_front();
+            }
             for characteristics in self.binner.cycle_closed(&c) {
                 self.reports += 1;
                 let reference = (characteristics.cycle == c.index).then_some(c);
                 let cycle = ReplayCycle {
+                    distance_m: reference.and(walked),
                     reference,
                     characteristics,
                 };
                 if cycle.reference.is_some() {
                     self.run.push(&cycle.characteristics);
+                    if let Some(d) = cycle.distance_m {
+                        self.run.push_walked(&cycle.characteristics, d);
+                    }
                 }
                 on_cycle(cycle);
             }
@@ -787,16 +814,17 @@ where
     Ok(replay)
 }
 
-/// Replay a ROS 2 bag ([`crate::rosbag`]): its `JointState` messages on `topic` (or its only
-/// JointState topic) through `map`, every closed cycle to `on_cycle`; the summary and the
-/// plot data. The same samples as a CSV give the same cycles.
+/// Replay a ROS 2 bag ([`crate::rosbag`]): its `JointState` messages (and its odometry,
+/// where the map carries the body's speed) on the `topics` chosen, or the bag's only ones of
+/// their types, through `map`, every closed cycle to `on_cycle`; the summary and the plot
+/// data. The same samples as a CSV give the same cycles.
 pub fn replay_bag(
     path: &std::path::Path,
     map: &RobotMap,
-    topic: Option<&str>,
+    topics: BagTopics,
     mut on_cycle: impl FnMut(ReplayCycle),
 ) -> Result<(ReplaySummary, PhasePlotData), ReplayError> {
-    let mut log = BagLog::open(path, map, topic)?;
+    let mut log = BagLog::open(path, map, topics)?;
     let replay = drive(map, |row| log.next_row(row), &mut on_cycle)?;
     Ok(replay.finish(log.counters().clone(), &mut on_cycle))
 }

@@ -3,8 +3,9 @@
 //!
 //! CSV (`cycles.csv`): one row per cycle and scope (`robot`, then each leg by name):
 //! `cycle,start_s,end_s,period_s,scope,slippage_per_nm,slippage_ci95_lo,slippage_ci95_hi,
-//! slippage_samples,sinkage_nm,…,resistance_nm,…` — an empty cell where a characteristic has
-//! no value in that cycle. Units: seconds, N·m, 1/(N·m).
+//! slippage_samples,sinkage_nm,…,resistance_nm,…,distance_m` — an empty cell where a
+//! characteristic has no value in that cycle, and `distance_m` (the metres walked in the
+//! reference cycle) empty without a speed signal. Units: seconds, N·m, 1/(N·m), metres.
 //!
 //! JSON (`replay.json`, or stdout with `--json`): `{"file", "legs": [leg names], "cycles":
 //! [ReplayCycle…], "summary": ReplaySummary}`, cycles streamed as they close; a cycle's
@@ -31,6 +32,7 @@ pub fn csv_header() -> String {
         let n = c.name();
         h.push_str(&format!(",{n}_{unit},{n}_ci95_lo,{n}_ci95_hi,{n}_samples"));
     }
+    h.push_str(",distance_m");
     h
 }
 
@@ -51,6 +53,7 @@ fn csv_values(v: &PerCharacteristic<Option<Estimate>>) -> String {
 /// Write one cycle's CSV rows (robot, then each leg).
 pub fn write_csv_rows(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::io::Result<()> {
     let k = &c.characteristics;
+    let distance = c.distance_m.map_or(String::new(), |d| format!("{d:.6}"));
     let (start, end, period) = match &c.reference {
         Some(r) => (
             format!("{:.6}", r.start_s),
@@ -61,7 +64,7 @@ pub fn write_csv_rows(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> st
     };
     writeln!(
         w,
-        "{},{start},{end},{period},robot{}",
+        "{},{start},{end},{period},robot{},{distance}",
         k.cycle,
         csv_values(&k.robot)
     )?;
@@ -69,7 +72,7 @@ pub fn write_csv_rows(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> st
         let name = map.legs.get(leg).map_or("?", |l| l.name.as_str());
         writeln!(
             w,
-            "{},{start},{end},{period},{name}{}",
+            "{},{start},{end},{period},{name}{},{distance}",
             k.cycle,
             csv_values(v)
         )?;
@@ -101,10 +104,12 @@ pub fn write_text(w: &mut impl Write, map: &RobotMap, c: &ReplayCycle) -> std::i
     match &c.reference {
         Some(r) => writeln!(
             w,
-            "cycle {:<6} start {:.3} s, period {:.3} s",
+            "cycle {:<6} start {:.3} s, period {:.3} s{}",
             k.cycle,
             r.start_s,
-            r.period_s()
+            r.period_s(),
+            c.distance_m
+                .map_or(String::new(), |d| format!(", walked {d:.3} m"))
         )?,
         None => writeln!(
             w,
@@ -366,6 +371,21 @@ pub fn write_run_text(w: &mut impl Write, r: &RunSummary) -> std::io::Result<()>
             fmt_run(&l.values.slippage),
             fmt_run(&l.values.sinkage),
             fmt_run(&l.values.resistance)
+        )?;
+    }
+    if let Some(wk) = &r.walked {
+        writeln!(
+            w,
+            "walked {:.3} m in {} cycles with speed samples ({:.4} m a cycle; {} standing); per metre walked: slippage (1/(N·m)/m), sinkage (N·m/m), resistance (N·m/m)",
+            wk.distance_m, wk.cycles, wk.mean_stride_m, wk.standing_cycles
+        )?;
+        writeln!(
+            w,
+            "  {:<10} {} | {} | {}",
+            "robot",
+            fmt_run(&wk.per_metre.slippage),
+            fmt_run(&wk.per_metre.sinkage),
+            fmt_run(&wk.per_metre.resistance)
         )?;
     }
     Ok(())

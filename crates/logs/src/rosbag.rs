@@ -15,6 +15,15 @@
 //!   each through the map's conversion (ROS gives rad and N·m, so `unit = "rad"` and
 //!   `"N·m"`; a current in `effort` takes the torque constant as `scale`). `velocity` is not
 //!   used. A bag has no goals: the reference must be a `position` signal.
+//! * **Odometry**: where the map carries the body's speed (a joint with a `speed` signal),
+//!   the bag's `nav_msgs/msg/Odometry` topic (the one asked for, or the only one) gives it:
+//!   the planar speed `√(vx² + vy²)` of `twist.twist.linear`, m/s, in the child frame as
+//!   REP 105 has it, through the map's conversion (`unit = "m/s"`). Its times are checked
+//!   apart from the JointState's, as a second logger's would be.
+//! * **Foot contacts**: a joint of the map with a `contact` signal and no load (a foot) has
+//!   its contact in the JointState's `effort` under its name; or, where its contact signal
+//!   names a `topic`, in that `geometry_msgs/msg/WrenchStamped` topic as the force's
+//!   magnitude `|f|`, N.
 //! * **Time**: the message's `header.stamp`, or its log time when the stamp is zero, in
 //!   integer nanoseconds, then seconds: so the same samples written as a CSV with a time
 //!   column in `ns` give the same readings, bit for bit. Time going back is handled as in a
@@ -34,6 +43,37 @@ use crate::reader::{ReadCounters, Reading, held_repeat, step_time};
 
 /// The ROS 2 type this module reads.
 pub const JOINT_STATE_TYPE: &str = "sensor_msgs/msg/JointState";
+
+/// The ROS 2 type of a foot's force sensor this module reads for a contact signal.
+pub const WRENCH_TYPE: &str = "geometry_msgs/msg/WrenchStamped";
+
+/// The ROS 2 odometry type this module reads for the body's speed.
+pub const ODOMETRY_TYPE: &str = "nav_msgs/msg/Odometry";
+
+/// Which topics of a bag to read: `None` takes the bag's only topic of the type.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BagTopics<'a> {
+    /// The `sensor_msgs/msg/JointState` topic.
+    pub joint_states: Option<&'a str>,
+    /// The `nav_msgs/msg/Odometry` topic, read where the map carries the body's speed.
+    pub odometry: Option<&'a str>,
+}
+
+/// The part of a decoded `nav_msgs/msg/Odometry` this module uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OdometryMsg {
+    /// `header.stamp`, ns.
+    pub stamp_ns: i64,
+    /// `twist.twist.linear` x, y, z, m/s (in the child frame).
+    pub linear_mps: [f64; 3],
+}
+
+impl OdometryMsg {
+    /// The planar speed `√(vx² + vy²)`, m/s.
+    pub fn planar_speed_mps(&self) -> f64 {
+        self.linear_mps[0].hypot(self.linear_mps[1])
+    }
+}
 
 /// Records larger than this are refused as damage (a JointState of 1 000 joints is 30 kB).
 const MAX_RECORD_BYTES: usize = 64 << 20;
@@ -101,6 +141,27 @@ struct Cdr<'a> {
 }
 
 impl<'a> Cdr<'a> {
+    /// A reader after the 4-byte encapsulation header (plain CDR, either byte order).
+    fn new(data: &'a [u8]) -> Result<Self, CdrError> {
+        if data.len() < 4 {
+            return Err(CdrError::Truncated {
+                at: 0,
+                need: 4,
+                len: data.len(),
+            });
+        }
+        let little = match u16::from_be_bytes([data[0], data[1]]) {
+            0x0000 => false,
+            0x0001 => true,
+            k => return Err(CdrError::Encapsulation(k)),
+        };
+        Ok(Self {
+            data,
+            pos: 4,
+            little,
+        })
+    }
+
     /// Alignment is counted from the end of the 4-byte encapsulation header.
     fn align(&mut self, n: usize) {
         let rel = self.pos - 4;
@@ -174,24 +235,7 @@ impl<'a> Cdr<'a> {
 /// Decode a CDR-serialised `sensor_msgs/msg/JointState` (with its 4-byte encapsulation
 /// header), as ROS 2 writes it.
 pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
-    if data.len() < 4 {
-        return Err(CdrError::Truncated {
-            at: 0,
-            need: 4,
-            len: data.len(),
-        });
-    }
-    let kind = u16::from_be_bytes([data[0], data[1]]);
-    let little = match kind {
-        0x0000 => false,
-        0x0001 => true,
-        k => return Err(CdrError::Encapsulation(k)),
-    };
-    let mut c = Cdr {
-        data,
-        pos: 4,
-        little,
-    };
+    let mut c = Cdr::new(data)?;
     let sec = c.u32()? as i32;
     let nanosec = c.u32()?;
     let frame_id = c.string()?;
@@ -220,6 +264,56 @@ pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
         position,
         velocity,
         effort,
+    })
+}
+
+/// A decoded `geometry_msgs/msg/WrenchStamped`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WrenchMsg {
+    /// `header.stamp`, ns.
+    pub stamp_ns: i64,
+    /// `wrench.force`, N.
+    pub force_n: [f64; 3],
+    /// `wrench.torque`, N·m.
+    pub torque_nm: [f64; 3],
+}
+
+/// Decode a CDR-serialised `geometry_msgs/msg/WrenchStamped`: header (stamp, frame_id),
+/// force 3 × f64, torque 3 × f64.
+pub fn decode_wrench(data: &[u8]) -> Result<WrenchMsg, CdrError> {
+    let mut c = Cdr::new(data)?;
+    let sec = c.u32()? as i32;
+    let nanosec = c.u32()?;
+    c.string()?;
+    c.align(8);
+    Ok(WrenchMsg {
+        stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec),
+        force_n: [c.f64()?, c.f64()?, c.f64()?],
+        torque_nm: [c.f64()?, c.f64()?, c.f64()?],
+    })
+}
+
+/// Decode a CDR-serialised `nav_msgs/msg/Odometry` (with its encapsulation header): its
+/// stamp and twist's linear velocity. The layout: header (stamp, frame_id), child_frame_id,
+/// pose (position 3 × f64, orientation 4 × f64, covariance 36 × f64), twist (linear 3 × f64,
+/// angular 3 × f64, covariance 36 × f64).
+pub fn decode_odometry(data: &[u8]) -> Result<OdometryMsg, CdrError> {
+    let mut c = Cdr::new(data)?;
+    let sec = c.u32()? as i32;
+    let nanosec = c.u32()?;
+    c.string()?;
+    c.string()?;
+    c.align(8);
+    for _ in 0..3 + 4 + 36 {
+        c.f64()?;
+    }
+    let linear_mps = [c.f64()?, c.f64()?, c.f64()?];
+    for _ in 0..3 + 36 {
+        c.f64()?;
+    }
+    Ok(OdometryMsg {
+        stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec),
+        linear_mps,
     })
 }
 
@@ -279,18 +373,58 @@ pub enum BagError {
         topics: Vec<String>,
     },
     /// A message that does not decode.
-    #[error("{file}: message {index} on {topic} is not a valid {JOINT_STATE_TYPE}")]
+    #[error("{file}: message {index} on {topic} is not a valid {kind}")]
     Message {
         /// The file.
         file: String,
-        /// Index of the message among the JointState messages.
+        /// Index of the message among the messages read of its type.
         index: u64,
         /// The topic.
         topic: String,
+        /// Its type.
+        kind: &'static str,
         /// What was wrong.
         #[source]
         source: CdrError,
     },
+    /// The map carries the body's speed, but the bag has no odometry (or not the topic asked
+    /// for).
+    #[error("{file}: the map carries the body's speed ({joint:?}), but the bag has no {ODOMETRY_TYPE} topic{} (topics: {})", .wanted.as_ref().map_or(String::new(), |t| format!(" {t:?}")), .topics.join(", "))]
+    NoOdometry {
+        /// The file.
+        file: String,
+        /// The map's speed joint.
+        joint: String,
+        /// The topic asked for.
+        wanted: Option<String>,
+        /// The topics there are.
+        topics: Vec<String>,
+    },
+    /// Several Odometry topics and none chosen.
+    #[error("{file}: {} {ODOMETRY_TYPE} topics ({}): choose one with --odom-topic", .topics.len(), .topics.join(", "))]
+    AmbiguousOdometry {
+        /// The file.
+        file: String,
+        /// The Odometry topics.
+        topics: Vec<String>,
+    },
+    /// A contact topic of the map that the bag does not have.
+    #[error("{file}: the map reads {joint:?}'s contact from {topic:?}, but the bag has no {WRENCH_TYPE} topic of that name (topics: {})", .topics.join(", "))]
+    NoContactTopic {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The topic the map names.
+        topic: String,
+        /// The topics there are.
+        topics: Vec<String>,
+    },
+    /// An odometry topic asked for, but the map has no speed signal to put it in.
+    #[error(
+        "an odometry topic was asked for, but the map carries no body speed: add a joint with no leg, role = \"ignore\" and speed = {{ unit = \"m/s\" }}"
+    )]
+    OdometryWithoutSpeed,
     /// Time went back by more than `cleaning.max_backward_s`.
     #[error(
         "{file}: message {index}: time goes back from {previous_s} s to {time_s} s (more than cleaning.max_backward_s)"
@@ -325,17 +459,71 @@ pub struct BagLog {
     map: RobotMap,
     reader: LinearReader,
     wanted: Option<String>,
-    /// Channel id → (topic, is the JointState channel read).
-    channels: HashMap<u16, (String, bool)>,
+    /// Channel id → (topic, what it is read as).
+    channels: HashMap<u16, (String, Channel)>,
     /// Schema id → name.
     schemas: HashMap<u16, String>,
     chosen: Option<String>,
+    /// The map's speed joint, where it has one: the odometry is read into it.
+    speed_joint: Option<usize>,
+    odom_wanted: Option<String>,
+    odom_chosen: Option<String>,
+    odom_messages: u64,
+    odom_last_time: Option<f64>,
+    /// Contact topics of the map → their joint, and each joint's latest wrench time.
+    contact_topics: HashMap<String, usize>,
+    wrench_last_time: Vec<Option<f64>>,
+    wrench_messages: u64,
+    wrench_seen: std::collections::HashSet<usize>,
     joint_of_name: HashMap<String, usize>,
     counters: ReadCounters,
     last_time: Option<f64>,
     last_value: Vec<(f64, f64)>,
     messages: u64,
     header_seen: bool,
+}
+
+/// What a channel is read as.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Channel {
+    Skipped,
+    JointState,
+    Odometry,
+    /// A foot's force sensor: the contact signal of this joint.
+    Wrench(usize),
+}
+
+/// Each topic keeps its own time, as a second logger's would.
+#[derive(Clone, Copy)]
+enum Clock {
+    JointStates,
+    Odometry,
+    /// A foot's wrench topic, by its joint.
+    Wrench(usize),
+}
+
+/// Whether to read `topic`, one of a type's topics: the one `wanted`, or else the first seen
+/// (`chosen` then holds it). A second topic of the type with none wanted is ambiguous: both
+/// names.
+fn choose_topic(
+    wanted: Option<&str>,
+    chosen: &mut Option<String>,
+    topic: &str,
+) -> Result<bool, Vec<String>> {
+    if let Some(w) = wanted {
+        if w == topic {
+            *chosen = Some(topic.to_string());
+        }
+        return Ok(w == topic);
+    }
+    match chosen {
+        None => {
+            *chosen = Some(topic.to_string());
+            Ok(true)
+        }
+        Some(c) if c == topic => Ok(true),
+        Some(c) => Err(vec![c.clone(), topic.to_string()]),
+    }
 }
 
 /// The `.mcap` files of a bag given as a file or a rosbag2 directory: every `.mcap` in the
@@ -419,14 +607,19 @@ fn open_file(file: &Path) -> Result<Box<dyn Read>, BagError> {
 
 impl BagLog {
     /// Open a bag (its `.mcap` file, or its directory with every `.mcap` of a split
-    /// recording, read in turn) for `map`; `topic` picks the JointState topic when the bag
-    /// has several.
-    pub fn open(path: &Path, map: &RobotMap, topic: Option<&str>) -> Result<Self, BagError> {
+    /// recording, read in turn) for `map`; `topics` picks the topics where the bag has several
+    /// of a type.
+    pub fn open(path: &Path, map: &RobotMap, topics: BagTopics) -> Result<Self, BagError> {
         let mut files: std::collections::VecDeque<PathBuf> = bag_files(path)?.into();
         let first = files.pop_front().ok_or_else(|| BagError::NoMcap {
             file: path.display().to_string(),
         })?;
-        let mut log = BagLog::new(open_file(&first)?, &first.display().to_string(), map, topic)?;
+        let mut log = BagLog::new(
+            open_file(&first)?,
+            &first.display().to_string(),
+            map,
+            topics,
+        )?;
         log.next_files = files;
         Ok(log)
     }
@@ -436,8 +629,12 @@ impl BagLog {
         input: Box<dyn Read>,
         file: &str,
         map: &RobotMap,
-        topic: Option<&str>,
+        topics: BagTopics,
     ) -> Result<Self, BagError> {
+        let speed_joint = map.speed_joint();
+        if topics.odometry.is_some() && speed_joint.is_none() {
+            return Err(BagError::OdometryWithoutSpeed);
+        }
         if map.reference.signal == Signal::Goal {
             return Err(BagError::GoalReference {
                 joint: map.joints[map.reference.joint].name.clone(),
@@ -453,10 +650,27 @@ impl BagLog {
             next_files: std::collections::VecDeque::new(),
             file: file.to_string(),
             reader,
-            wanted: topic.map(str::to_string),
+            wanted: topics.joint_states.map(str::to_string),
             channels: HashMap::new(),
             schemas: HashMap::new(),
             chosen: None,
+            speed_joint,
+            odom_wanted: topics.odometry.map(str::to_string),
+            odom_chosen: None,
+            odom_messages: 0,
+            odom_last_time: None,
+            contact_topics: map
+                .joints
+                .iter()
+                .enumerate()
+                .filter_map(|(i, j)| {
+                    let topic = j.signals[Signal::Contact.index()].as_ref()?.topic.clone()?;
+                    Some((topic, i))
+                })
+                .collect(),
+            wrench_last_time: vec![None; map.joints.len()],
+            wrench_messages: 0,
+            wrench_seen: std::collections::HashSet::new(),
             joint_of_name: map
                 .joints
                 .iter()
@@ -559,8 +773,25 @@ impl BagLog {
                             self.damaged(mcap::McapError::UnknownSchema(c.topic, c.schema_id))
                         );
                     };
-                    let is_js = schema == JOINT_STATE_TYPE && c.message_encoding == "cdr";
-                    let read = is_js && self.choose(&c.topic)?;
+                    let cdr = c.message_encoding == "cdr";
+                    let (is_js, is_odom) = (schema == JOINT_STATE_TYPE, schema == ODOMETRY_TYPE);
+                    let wrench_joint = (cdr && schema == WRENCH_TYPE)
+                        .then(|| self.contact_topics.get(&c.topic).copied())
+                        .flatten();
+                    let read = if let Some(joint) = wrench_joint {
+                        self.wrench_seen.insert(joint);
+                        Channel::Wrench(joint)
+                    } else if cdr && is_js && self.choose(&c.topic)? {
+                        Channel::JointState
+                    } else if cdr
+                        && is_odom
+                        && self.speed_joint.is_some()
+                        && self.choose_odometry(&c.topic)?
+                    {
+                        Channel::Odometry
+                    } else {
+                        Channel::Skipped
+                    };
                     self.channels.insert(c.id, (c.topic, read));
                 }
                 Record::Message { header, data } => {
@@ -570,8 +801,21 @@ impl BagLog {
                             header.channel_id,
                         )));
                     };
-                    if !read {
-                        continue;
+                    match read {
+                        Channel::Skipped => continue,
+                        Channel::Odometry => {
+                            if self.odometry(header.log_time, &data, out)? {
+                                return Ok(true);
+                            }
+                            continue;
+                        }
+                        Channel::Wrench(joint) => {
+                            if self.wrench(joint, header.log_time, &data, out)? {
+                                return Ok(true);
+                            }
+                            continue;
+                        }
+                        Channel::JointState => {}
                     }
                     let index = self.messages;
                     self.messages += 1;
@@ -580,6 +824,7 @@ impl BagLog {
                         file: self.file.clone(),
                         index,
                         topic: self.chosen.clone().unwrap_or_default(),
+                        kind: JOINT_STATE_TYPE,
                         source,
                     })?;
                     let stamp_ns = if msg.stamp_ns != 0 {
@@ -598,23 +843,155 @@ impl BagLog {
 
     /// Whether to read this JointState topic (the one asked for, or the only one).
     fn choose(&mut self, topic: &str) -> Result<bool, BagError> {
-        if let Some(w) = &self.wanted {
-            if w == topic {
-                self.chosen = Some(topic.to_string());
-            }
-            return Ok(w == topic);
-        }
-        match &self.chosen {
-            None => {
-                self.chosen = Some(topic.to_string());
-                Ok(true)
-            }
-            Some(c) if c == topic => Ok(true),
-            Some(c) => Err(BagError::AmbiguousTopic {
+        choose_topic(self.wanted.as_deref(), &mut self.chosen, topic).map_err(|topics| {
+            BagError::AmbiguousTopic {
                 file: self.file.clone(),
-                topics: vec![c.clone(), topic.to_string()],
-            }),
+                topics,
+            }
+        })
+    }
+
+    /// Whether to read this Odometry topic (the one asked for, or the only one).
+    fn choose_odometry(&mut self, topic: &str) -> Result<bool, BagError> {
+        choose_topic(self.odom_wanted.as_deref(), &mut self.odom_chosen, topic).map_err(|topics| {
+            BagError::AmbiguousOdometry {
+                file: self.file.clone(),
+                topics,
+            }
+        })
+    }
+
+    /// One Odometry message into the speed reading; `Ok(false)` if it gave none.
+    fn odometry(
+        &mut self,
+        log_time_ns: u64,
+        data: &[u8],
+        out: &mut Vec<Reading>,
+    ) -> Result<bool, BagError> {
+        let index = self.odom_messages;
+        self.odom_messages += 1;
+        let msg = decode_odometry(data).map_err(|source| BagError::Message {
+            file: self.file.clone(),
+            index,
+            topic: self.odom_chosen.clone().unwrap_or_default(),
+            kind: ODOMETRY_TYPE,
+            source,
+        })?;
+        let Some(joint) = self.speed_joint else {
+            return Ok(false);
+        };
+        let stamp_ns = if msg.stamp_ns != 0 {
+            msg.stamp_ns
+        } else {
+            i64::try_from(log_time_ns).unwrap_or(i64::MAX)
+        };
+        self.side_reading(
+            joint,
+            Signal::Speed,
+            index,
+            stamp_ns,
+            msg.planar_speed_mps(),
+            out,
+        )
+    }
+
+    /// Step a topic's clock to `t` (s) as a CSV's time column steps: `Ok(false)` to skip a
+    /// message a little back in time, an error for one further back.
+    fn step(&mut self, clock: Clock, index: u64, t: f64) -> Result<bool, BagError> {
+        let last = match clock {
+            Clock::JointStates => &mut self.last_time,
+            Clock::Odometry => &mut self.odom_last_time,
+            Clock::Wrench(joint) => &mut self.wrench_last_time[joint],
+        };
+        step_time(last, t, &self.map.cleaning, &mut self.counters).map_err(|previous_s| {
+            BagError::TimeBackwards {
+                file: self.file.clone(),
+                index,
+                time_s: t,
+                previous_s,
+            }
+        })
+    }
+
+    /// One WrenchStamped message into `joint`'s contact reading (|force|, N); `Ok(false)` if
+    /// it gave none.
+    fn wrench(
+        &mut self,
+        joint: usize,
+        log_time_ns: u64,
+        data: &[u8],
+        out: &mut Vec<Reading>,
+    ) -> Result<bool, BagError> {
+        let index = self.wrench_messages;
+        self.wrench_messages += 1;
+        let topic = || {
+            self.map.joints[joint].signals[Signal::Contact.index()]
+                .as_ref()
+                .and_then(|s| s.topic.clone())
+                .unwrap_or_default()
+        };
+        let msg = decode_wrench(data).map_err(|source| BagError::Message {
+            file: self.file.clone(),
+            index,
+            topic: topic(),
+            kind: WRENCH_TYPE,
+            source,
+        })?;
+        let stamp_ns = if msg.stamp_ns != 0 {
+            msg.stamp_ns
+        } else {
+            i64::try_from(log_time_ns).unwrap_or(i64::MAX)
+        };
+        let [fx, fy, fz] = msg.force_n;
+        let raw = (fx * fx + fy * fy + fz * fz).sqrt();
+        self.side_reading(joint, Signal::Contact, index, stamp_ns, raw, out)
+    }
+
+    /// A reading of a topic other than the JointState's (odometry, a foot's wrench): its
+    /// time checked against its own topic's, converted through the map.
+    fn side_reading(
+        &mut self,
+        joint: usize,
+        signal: Signal,
+        index: u64,
+        stamp_ns: i64,
+        raw: f64,
+        out: &mut Vec<Reading>,
+    ) -> Result<bool, BagError> {
+        self.counters.rows += 1;
+        let t = stamp_ns as f64 * 1e-9;
+        let clock = match signal {
+            Signal::Speed => Clock::Odometry,
+            _ => Clock::Wrench(joint),
+        };
+        if !self.step(clock, index, t)? {
+            return Ok(false);
         }
+        let Some(s) = &self.map.joints[joint].signals[signal.index()] else {
+            return Ok(false);
+        };
+        let Some(value) = s.conversion.apply(raw).filter(|v| v.is_finite()) else {
+            self.counters.nan_cells += 1;
+            return Ok(false);
+        };
+        let slot = joint * Signal::COUNT + signal.index();
+        if !held_repeat(
+            &mut self.last_value[slot],
+            &self.map.cleaning,
+            &mut self.counters,
+            t,
+            value,
+        ) {
+            return Ok(false);
+        }
+        out.push(Reading {
+            time_s: t,
+            joint,
+            signal,
+            value,
+        });
+        self.counters.readings += 1;
+        Ok(true)
     }
 
     /// At the end: a bag without the JointState topic is an error, not zero rows.
@@ -637,6 +1014,28 @@ impl BagLog {
                 topics,
             });
         }
+        if let Some((topic, &joint)) = self
+            .contact_topics
+            .iter()
+            .find(|(_, j)| !self.wrench_seen.contains(j))
+        {
+            return Err(BagError::NoContactTopic {
+                file: self.file.clone(),
+                joint: self.map.joints[joint].name.clone(),
+                topic: topic.clone(),
+                topics: self.channels.values().map(|(t, _)| t.clone()).collect(),
+            });
+        }
+        if let Some(joint) = self.speed_joint
+            && self.odom_chosen.is_none()
+        {
+            return Err(BagError::NoOdometry {
+                file: self.file.clone(),
+                joint: self.map.joints[joint].name.clone(),
+                wanted: self.odom_wanted.clone(),
+                topics: self.channels.values().map(|(t, _)| t.clone()).collect(),
+            });
+        }
         Ok(())
     }
 
@@ -651,22 +1050,8 @@ impl BagLog {
         self.counters.rows += 1;
         // Integer nanoseconds to seconds as a CSV's `ns` time column does.
         let t = stamp_ns as f64 * 1e-9;
-        match step_time(
-            &mut self.last_time,
-            t,
-            &self.map.cleaning,
-            &mut self.counters,
-        ) {
-            Ok(true) => {}
-            Ok(false) => return Ok(false),
-            Err(previous_s) => {
-                return Err(BagError::TimeBackwards {
-                    file: self.file.clone(),
-                    index,
-                    time_s: t,
-                    previous_s,
-                });
-            }
+        if !self.step(Clock::JointStates, index, t)? {
+            return Ok(false);
         }
         for (i, name) in msg.name.iter().enumerate() {
             let Some(&joint) = self.joint_of_name.get(name) else {
@@ -674,8 +1059,20 @@ impl BagLog {
                 self.counters.note_unknown_name(name);
                 continue;
             };
+            // A joint with a contact signal of no topic and no load (a foot) has its contact in
+            // `effort` (a foot force or a flag).
+            let j = &self.map.joints[joint];
+            let effort_signal = if j.signals[Signal::Load.index()].is_none()
+                && j.signals[Signal::Contact.index()]
+                    .as_ref()
+                    .is_some_and(|c| c.topic.is_none())
+            {
+                Signal::Contact
+            } else {
+                Signal::Load
+            };
             for (signal, values) in [
-                (Signal::Load, &msg.effort),
+                (effort_signal, &msg.effort),
                 (Signal::Position, &msg.position),
             ] {
                 let Some(&raw) = values.get(i) else { continue };

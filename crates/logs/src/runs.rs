@@ -111,11 +111,78 @@ pub struct RunSummary {
     pub robot_partial_cycles: PerCharacteristic<u64>,
     /// Per leg, in map order.
     pub legs: Vec<LegRun>,
+    /// With the body's speed in the log: the distance walked, and the robot's characteristics
+    /// per metre walked.
+    pub walked: Option<Walked>,
     /// The robot's cycle values kept for [`compare`] (at most [`KEPT_VALUES`] per
     /// characteristic, 8 bytes each); not serialised.
     #[serde(skip)]
     pub robot_values: PerCharacteristic<Vec<f64>>,
 }
+
+/// What a run's speed signal adds: how far the robot walked, and the characteristics per
+/// metre walked.
+///
+/// A cycle's distance is `d = ∫ |v| dt` over its reference cycle (the speed interpolated
+/// linearly between samples, held for at most `cleaning.gap_s` at either end); its value per
+/// metre walked is the cycle's robot value over `d`, in the characteristic's unit per metre
+/// (N·m/m, or 1/(N·m)/m for slippage). A leg's cycle spans parts of two reference cycles;
+/// the reference cycle of the report's index gives its distance. Cycles shorter than
+/// [`MIN_WALKED_M`] count as standing and give no per-metre value.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Walked {
+    /// Cycles with a distance (speed samples across the whole cycle).
+    pub cycles: u64,
+    /// Of those, cycles that walked less than [`MIN_WALKED_M`].
+    pub standing_cycles: u64,
+    /// Distance walked over those cycles, m.
+    pub distance_m: f64,
+    /// Mean distance a cycle, m.
+    pub mean_stride_m: f64,
+    /// The robot's characteristics per metre walked (every leg, as [`RunSummary::robot`]).
+    pub per_metre: PerCharacteristic<Option<RunStat>>,
+}
+
+/// `∫ v dt` over `[start_s, end_s]` of speed samples `(t, v)` in time order: linear between
+/// samples, the first and last value held out to the ends. `None` without samples, or where
+/// the cycle has an interval without one longer than `gap_s` (ends included).
+///
+/// ```
+/// use terrastride_logs::runs::distance_walked_m;
+/// // 0 to 1 m/s over 2 s, sampled at 0, 0.5 and 2 s: 1 m, exactly.
+/// let v = [(0.0, 0.0), (0.5, 0.25), (2.0, 1.0)];
+/// assert_eq!(distance_walked_m(v.iter(), 0.0, 2.0, 2.0), Some(1.0));
+/// // A sample interval longer than the gap: no distance.
+/// assert_eq!(distance_walked_m(v.iter(), 0.0, 2.0, 1.0), None);
+/// ```
+pub fn distance_walked_m<'a>(
+    speed: impl Iterator<Item = &'a (f64, f64)> + Clone,
+    start_s: f64,
+    end_s: f64,
+    gap_s: f64,
+) -> Option<f64> {
+    let &(t_first, v_first) = speed.clone().next()?;
+    let &(t_last, v_last) = speed.clone().last()?;
+    if t_first - start_s > gap_s || end_s - t_last > gap_s {
+        return None;
+    }
+    let mut d = v_first * (t_first - start_s).max(0.0) + v_last * (end_s - t_last).max(0.0);
+    for (&(t0, v0), &(t1, v1)) in speed.clone().zip(speed.skip(1)) {
+        let (lo, hi) = (t0.max(start_s), t1.min(end_s));
+        if hi <= lo {
+            continue;
+        }
+        if t1 - t0 > gap_s {
+            return None;
+        }
+        let at = |t: f64| v0 + (v1 - v0) * (t - t0) / (t1 - t0);
+        d += 0.5 * (at(lo) + at(hi)) * (hi - lo);
+    }
+    Some(d)
+}
+
+/// A cycle that walked less than this is standing: no value per metre walked, m.
+pub const MIN_WALKED_M: f64 = 1e-3;
 
 /// Robot-level cycle values kept per characteristic for comparisons (a day at 1 Hz).
 pub const KEPT_VALUES: usize = 1 << 17;
@@ -128,6 +195,10 @@ pub struct RunAccumulator {
     partial: PerCharacteristic<u64>,
     per_leg: Vec<PerCharacteristic<RunningStats>>,
     values: PerCharacteristic<Vec<f64>>,
+    walked_cycles: u64,
+    standing_cycles: u64,
+    distance_m: f64,
+    per_metre: PerCharacteristic<RunningStats>,
 }
 
 impl RunAccumulator {
@@ -146,6 +217,10 @@ impl RunAccumulator {
             partial: PerCharacteristic::default(),
             per_leg: vec![PerCharacteristic::default(); n],
             values: PerCharacteristic::default(),
+            walked_cycles: 0,
+            standing_cycles: 0,
+            distance_m: 0.0,
+            per_metre: PerCharacteristic::default(),
         }
     }
 
@@ -173,6 +248,27 @@ impl RunAccumulator {
         }
     }
 
+    /// Add the distance walked in a cycle already [pushed](Self::push), m: the cycle's robot
+    /// values per metre walked.
+    pub fn push_walked(&mut self, k: &CycleCharacteristics, distance_m: f64) {
+        if !distance_m.is_finite() {
+            return;
+        }
+        self.walked_cycles += 1;
+        self.distance_m += distance_m;
+        if distance_m < MIN_WALKED_M {
+            self.standing_cycles += 1;
+            return;
+        }
+        for ch in Characteristic::ALL {
+            if let Some(e) = k.robot.get(ch)
+                && usize::from(e.legs) == self.legs.len()
+            {
+                self.per_metre.get_mut(ch).push(e.value / distance_m);
+            }
+        }
+    }
+
     /// The summary so far.
     pub fn finish(&self) -> RunSummary {
         RunSummary {
@@ -188,6 +284,15 @@ impl RunAccumulator {
                     values: PerCharacteristic::from_fn(|ch| RunStat::from_stats(s.get(ch))),
                 })
                 .collect(),
+            walked: (self.walked_cycles > 0).then(|| Walked {
+                cycles: self.walked_cycles,
+                standing_cycles: self.standing_cycles,
+                distance_m: self.distance_m,
+                mean_stride_m: self.distance_m / self.walked_cycles as f64,
+                per_metre: PerCharacteristic::from_fn(|ch| {
+                    RunStat::from_stats(self.per_metre.get(ch))
+                }),
+            }),
             robot_values: self.values.clone(),
         }
     }

@@ -106,6 +106,9 @@ pub struct SynthConfig {
     pub loads: SynthLoads,
     /// Write a `<leg>_contact` column per leg (1 in support, 0 in swing).
     pub contact_columns: bool,
+    /// Write a `body_speed` column, m/s: this mean speed, surging ±30 % twice a cycle (so
+    /// every cycle walks exactly `speed · period`).
+    pub speed_mps: Option<f64>,
 }
 
 impl Default for SynthConfig {
@@ -131,6 +134,7 @@ impl Default for SynthConfig {
             stance_share: 0.5,
             loads: SynthLoads::default(),
             contact_columns: false,
+            speed_mps: None,
         }
     }
 }
@@ -147,6 +151,14 @@ pub fn quadruped_map_with_contacts_toml() -> String {
         );
     }
     map
+}
+
+/// A map's TOML with a `body` joint carrying the log's `body_speed` column (m/s) as the
+/// body's speed: the map of a log written with [`SynthConfig::speed_mps`].
+pub fn with_body_speed_toml(map: &str) -> String {
+    format!(
+        "{map}\n# The body's forward speed, m/s (odometry).\n\n[[joints]]\nname = \"body\"\nrole = \"ignore\"\nspeed = {{ column = \"body_speed\" }}\n"
+    )
 }
 
 impl SynthConfig {
@@ -208,6 +220,15 @@ impl SynthLog {
     /// The header line's columns (without contact columns).
     pub fn columns() -> Vec<String> {
         Self::columns_with(false)
+    }
+
+    /// The header line's columns of a log written with `cfg`.
+    pub fn columns_of(cfg: &SynthConfig) -> Vec<String> {
+        let mut c = Self::columns_with(cfg.contact_columns);
+        if cfg.speed_mps.is_some() {
+            c.push("body_speed".into());
+        }
+        c
     }
 
     /// The header line's columns, with or without the contact columns.
@@ -358,6 +379,10 @@ impl SynthLog {
                 }
             }
         }
+        if let Some(v) = self.cfg.speed_mps {
+            let surge = 1.0 + 0.3 * (2.0 * std::f64::consts::TAU * phi).sin();
+            let _ = write!(line, ",{:.6}", v * surge);
+        }
         line.push('\n');
         self.buf.extend_from_slice(line.as_bytes());
         if self.uniform() < self.cfg.duplicate_prob {
@@ -373,11 +398,8 @@ impl Read for SynthLog {
             self.pos = 0;
             if !self.header_done {
                 self.header_done = true;
-                self.buf.extend_from_slice(
-                    Self::columns_with(self.cfg.contact_columns)
-                        .join(",")
-                        .as_bytes(),
-                );
+                self.buf
+                    .extend_from_slice(Self::columns_of(&self.cfg).join(",").as_bytes());
                 self.buf.push(b'\n');
             } else if self.row < self.rows {
                 self.next_row();

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 use proptest::prelude::*;
 use terrastride_logs::map::{QUADRUPED_MAP_TOML, RobotMap};
 use terrastride_logs::replay::{ReplayCycle, ReplayError, replay_bag, replay_csv};
-use terrastride_logs::rosbag::{BagError, decode_joint_state};
+use terrastride_logs::rosbag::{
+    BagError, BagTopics, decode_joint_state, decode_odometry, decode_wrench,
+};
+use terrastride_logs::synth::with_body_speed_toml;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
@@ -24,7 +27,11 @@ fn map() -> RobotMap {
 
 fn bag_cycles(path: &Path, topic: Option<&str>) -> Result<Vec<ReplayCycle>, ReplayError> {
     let mut cycles = Vec::new();
-    replay_bag(path, &map(), topic, |c| cycles.push(c))?;
+    let topics = BagTopics {
+        joint_states: topic,
+        ..BagTopics::default()
+    };
+    replay_bag(path, &map(), topics, |c| cycles.push(c))?;
     Ok(cycles)
 }
 
@@ -36,9 +43,12 @@ fn a_bag_replays_to_the_same_cycles_as_the_csv_of_the_same_samples() {
     let (csv_summary, _) = replay_csv(csv, "trot_bag.csv", &map, |c| from_csv.push(c)).unwrap();
     let mut from_bag = Vec::new();
     // The directory (metadata.yaml + .mcap) and the .mcap file itself both open.
-    let (bag_summary, _) = replay_bag(&fixtures().join("trot_bag"), &map, None, |c| {
-        from_bag.push(c)
-    })
+    let (bag_summary, _) = replay_bag(
+        &fixtures().join("trot_bag"),
+        &map,
+        BagTopics::default(),
+        |c| from_bag.push(c),
+    )
     .unwrap();
     assert!(from_csv.len() >= 20, "{} cycles", from_csv.len());
     assert_eq!(from_bag, from_csv);
@@ -78,6 +88,210 @@ fn a_bag_replays_to_the_same_cycles_as_the_csv_of_the_same_samples() {
     );
 }
 
+/// [`map`] with the body's speed in a `body_speed` column (or from the bag's odometry) and
+/// each foot's force in a `<leg>_contact` column (or from the bag's `/<leg>_foot/wrench`).
+fn map_with_sensors() -> RobotMap {
+    let mut text = with_body_speed_toml(QUADRUPED_MAP_TOML)
+        .replacen("column = \"time_s\"", "column = \"time_ns\"", 1)
+        .replacen("unit = \"s\"", "unit = \"ns\"", 1);
+    for leg in ["FL", "FR", "RL", "RR"] {
+        text += &format!(
+            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ column = \"{leg}_contact\", unit = \"N\", topic = \"/{leg}_foot/wrench\" }}\n"
+        );
+    }
+    RobotMap::from_toml_str(&text, "quadruped-sensors-ns.toml").unwrap()
+}
+
+/// [`map_with_sensors`] without the feet: the body's speed only.
+fn map_with_speed() -> RobotMap {
+    let text = with_body_speed_toml(QUADRUPED_MAP_TOML)
+        .replacen("column = \"time_s\"", "column = \"time_ns\"", 1)
+        .replacen("unit = \"s\"", "unit = \"ns\"", 1);
+    RobotMap::from_toml_str(&text, "quadruped-speed-ns.toml").unwrap()
+}
+
+/// Every leg's stance found from its foot's contact signal, on the ground the second half of
+/// its cycle as the fixtures' writer put it (lift-off 0°, touchdown 180°, within 10°).
+fn assert_feet_on_the_ground_the_second_half(
+    stance: &[Option<terrastride_logs::replay::StanceEstimate>],
+) {
+    for est in stance {
+        let est = est.as_ref().expect("every leg's stance from its foot");
+        assert_eq!(
+            est.signal,
+            terrastride_logs::map::Signal::Contact,
+            "{est:?}"
+        );
+        let off = |a: f64, b: f64| ((a - b + 180.0).rem_euclid(360.0) - 180.0).abs();
+        assert!(
+            off(est.lift_off_deg, 0.0) < 10.0 && off(est.touchdown_deg, 180.0) < 10.0,
+            "{est:?}"
+        );
+    }
+}
+
+#[test]
+fn a_bag_with_odometry_and_foot_forces_gives_what_the_csv_of_the_same_samples_gives() {
+    let sensors = map_with_sensors();
+    let csv = std::fs::File::open(fixtures().join("trot_bag_sensors.csv")).unwrap();
+    let mut from_csv = Vec::new();
+    let (csv_summary, _) =
+        replay_csv(csv, "trot_bag_sensors.csv", &sensors, |c| from_csv.push(c)).unwrap();
+    let mut from_bag = Vec::new();
+    let (bag_summary, _) = replay_bag(
+        &fixtures().join("trot_bag_sensors"),
+        &sensors,
+        BagTopics::default(),
+        |c| from_bag.push(c),
+    )
+    .unwrap();
+    assert_eq!(from_bag, from_csv);
+    assert_eq!(bag_summary.run, csv_summary.run);
+    assert_eq!(bag_summary.stance, csv_summary.stance);
+    // The writer's speed, 0.25 m/s surging twice a 0.5 s cycle: 0.125 m a cycle.
+    let walked = from_bag.iter().filter(|c| c.distance_m.is_some()).count();
+    assert!(walked >= 18, "{walked} cycles with a distance");
+    for (c, d) in from_bag
+        .iter()
+        .filter_map(|c| Some((c.reference?, c.distance_m?)))
+    {
+        let truth = 0.25 * c.period_s();
+        assert!(
+            (d - truth).abs() < 0.01 * truth,
+            "cycle {}: {d} m, {truth} m",
+            c.index
+        );
+    }
+    assert!(
+        bag_summary
+            .run
+            .walked
+            .as_ref()
+            .unwrap()
+            .per_metre
+            .resistance
+            .is_some()
+    );
+    // The feet, from the wrenches.
+    assert_feet_on_the_ground_the_second_half(&bag_summary.stance);
+    // With the body's speed alone the wrenches are skipped; without a speed in the map the
+    // odometry is too, and the cycles are those of the joint states alone.
+    let (speed_only, _) = replay_bag(
+        &fixtures().join("trot_bag_sensors"),
+        &map_with_speed(),
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(speed_only.run, bag_summary.run);
+    assert!(
+        speed_only
+            .stance
+            .iter()
+            .flatten()
+            .all(|e| e.signal != terrastride_logs::map::Signal::Contact)
+    );
+    let (plain, _) = replay_bag(
+        &fixtures().join("trot_bag_sensors"),
+        &map(),
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap();
+    assert!(plain.run.walked.is_none());
+    assert_eq!(plain.cycles, bag_summary.cycles);
+}
+
+#[test]
+fn a_foot_force_in_the_joint_states_effort_is_the_feet_contact() {
+    // `<leg>_foot` entries of the JointState carry each foot's force in `effort`; a foot
+    // joint with a contact signal and no topic reads it there.
+    let mut text = QUADRUPED_MAP_TOML
+        .replacen("column = \"time_s\"", "column = \"time_ns\"", 1)
+        .replacen("unit = \"s\"", "unit = \"ns\"", 1);
+    for leg in ["FL", "FR", "RL", "RR"] {
+        text += &format!(
+            "\n[[joints]]\nname = \"{leg}_foot\"\nleg = \"{leg}\"\nrole = \"ignore\"\ncontact = {{ unit = \"N\" }}\n"
+        );
+    }
+    let feet = RobotMap::from_toml_str(&text, "quadruped-feet-ns.toml").unwrap();
+    let (summary, _) = replay_bag(
+        &fixtures().join("trot_bag_feet"),
+        &feet,
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap();
+    // The joints' cycles are those of the bag without the feet.
+    let plain = bag_cycles(&fixtures().join("trot_bag"), None).unwrap();
+    assert_eq!(
+        summary.cycles.len(),
+        plain.iter().filter(|c| c.reference.is_some()).count()
+    );
+    assert_feet_on_the_ground_the_second_half(&summary.stance);
+}
+
+#[test]
+fn odometry_or_a_foot_topic_the_map_wants_but_the_bag_lacks_is_an_error() {
+    // The speed in the map, no odometry in the bag.
+    let e = replay_bag(
+        &fixtures().join("trot_bag"),
+        &map_with_speed(),
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, ReplayError::Bag(BagError::NoOdometry { .. })),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("body") && e.to_string().contains("/joint_states"),
+        "{e}"
+    );
+    // An odometry topic asked for that is not there.
+    let topics = BagTopics {
+        odometry: Some("/odom_nope"),
+        ..BagTopics::default()
+    };
+    let e = replay_bag(
+        &fixtures().join("trot_bag_sensors"),
+        &map_with_speed(),
+        topics,
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("/odom_nope") && e.to_string().contains("/odom"),
+        "{e}"
+    );
+    // An odometry topic asked for with no speed in the map.
+    let topics = BagTopics {
+        odometry: Some("/odom"),
+        ..BagTopics::default()
+    };
+    let e = replay_bag(&fixtures().join("trot_bag_sensors"), &map(), topics, |_| {}).unwrap_err();
+    assert!(
+        matches!(e, ReplayError::Bag(BagError::OdometryWithoutSpeed)),
+        "{e}"
+    );
+    // A contact topic the map names that the bag lacks: named, with the topics there are.
+    let e = replay_bag(
+        &fixtures().join("trot_bag"),
+        &map_with_sensors(),
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ReplayError::Bag(BagError::NoContactTopic { .. } | BagError::NoOdometry { .. })
+        ),
+        "{e}"
+    );
+}
+
 #[test]
 fn a_topic_that_is_not_a_joint_state_or_not_there_is_an_error_listing_the_topics() {
     for topic in ["/chatter", "/nope"] {
@@ -101,7 +315,13 @@ fn a_topic_that_is_not_a_joint_state_or_not_there_is_an_error_listing_the_topics
             1,
         );
     let goal_map = RobotMap::from_toml_str(&text, "q.toml").unwrap();
-    let e = replay_bag(&fixtures().join("trot_bag"), &goal_map, None, |_| {}).unwrap_err();
+    let e = replay_bag(
+        &fixtures().join("trot_bag"),
+        &goal_map,
+        BagTopics::default(),
+        |_| {},
+    )
+    .unwrap_err();
     assert!(
         e.to_string()
             .contains("set [reference] signal = \"position\""),
@@ -206,6 +426,8 @@ proptest! {
         let mut m = vec![0x00, 0x01, 0x00, 0x00];
         m.extend(body);
         let _ = decode_joint_state(&m);
+        let _ = decode_odometry(&m);
+        let _ = decode_wrench(&m);
     }
 }
 
@@ -276,4 +498,40 @@ fn a_flipped_byte_inside_a_chunk_with_its_crc_is_refused() {
         }
     }
     assert!(refused >= 36, "{refused} of 40 flips refused");
+}
+
+#[test]
+fn a_hand_serialised_odometry_gives_its_planar_speed() {
+    // Little-endian CDR, alignment counted after the 4-byte encapsulation header.
+    let mut m = vec![0x00, 0x01, 0x00, 0x00];
+    let align = |m: &mut Vec<u8>, n: usize| {
+        while (m.len() - 4) % n != 0 {
+            m.push(0);
+        }
+    };
+    let string = |m: &mut Vec<u8>, s: &str| {
+        while (m.len() - 4) % 4 != 0 {
+            m.push(0);
+        }
+        m.extend((s.len() as u32 + 1).to_le_bytes());
+        m.extend(s.as_bytes());
+        m.push(0);
+    };
+    m.extend(12i32.to_le_bytes());
+    m.extend(500_000_000u32.to_le_bytes());
+    string(&mut m, "odom");
+    string(&mut m, "base_link");
+    align(&mut m, 8);
+    let mut floats = vec![0.0; 3 + 4 + 36];
+    floats.extend([0.3, -0.4, 0.05]);
+    floats.extend(vec![0.0; 3 + 36]);
+    for f in floats {
+        m.extend(f64::to_le_bytes(f));
+    }
+    let o = decode_odometry(&m).unwrap();
+    assert_eq!(o.stamp_ns, 12_500_000_000);
+    assert_eq!(o.linear_mps, [0.3, -0.4, 0.05]);
+    assert!((o.planar_speed_mps() - 0.5).abs() < 1e-15);
+    // One byte short: refused, not read past the end.
+    assert!(decode_odometry(&m[..m.len() - 1]).is_err());
 }

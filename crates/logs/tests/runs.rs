@@ -13,6 +13,7 @@ fn summary_of(slippage: Vec<f64>) -> RunSummary {
         robot: PerCharacteristic::default(),
         robot_partial_cycles: PerCharacteristic::default(),
         legs: Vec::new(),
+        walked: None,
         robot_values: PerCharacteristic {
             slippage,
             sinkage: Vec::new(),
@@ -187,6 +188,7 @@ fn a_robot_value_from_fewer_legs_is_flagged_in_the_text_and_left_out_of_the_run_
     };
     let mut text = Vec::new();
     let c = ReplayCycle {
+        distance_m: None,
         reference: None,
         characteristics: cycle(2),
     };
