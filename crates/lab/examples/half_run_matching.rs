@@ -17,7 +17,7 @@
 //!
 //! Two sets of logs, each at the logger's own rate and at 20 Hz with 30 % of the samples
 //! dropped: the simulated PhantomX on the four built-in terrains (`walk --csv`, 3 seeds, 40 s)
-//! and synthetic trots at 3.3 Hz on four synthetic grounds close together (`--seeds N` each,
+//! and on concrete and three grounds a little off it (5 seeds), and synthetic trots at 3.3 Hz on four synthetic grounds close together (`--seeds N` each,
 //! default 15; 40 s, at 20 Hz 120 s).
 //!
 //! ```sh
@@ -231,26 +231,59 @@ fn evaluate(label: &str, logs: &[(usize, String)], map: &RobotMap) {
     );
 }
 
-fn sim_logs(telemetry: TelemetryConfig) -> Vec<(usize, String)> {
+/// `walk --csv` logs of the PhantomX, 40 s on each terrain for each seed, walked in parallel.
+fn sim_logs(telemetry: TelemetryConfig, terrains: &[Terrain], seeds: u64) -> Vec<(usize, String)> {
+    use rayon::prelude::*;
     let params = GaitParams {
         leg_height_m: 0.03,
         stride_m: 0.15,
         frequency_hz: 1.0,
     };
-    let mut logs = Vec::new();
-    for (g, terrain) in ["concrete", "carpet", "grass", "mulch"]
-        .into_iter()
-        .enumerate()
-    {
-        for seed in 1..=3 {
-            let mut spec = WalkSpec::new(Terrain::builtin(terrain).unwrap(), params, 40.0, seed);
+    let jobs: Vec<(usize, u64)> = (0..terrains.len())
+        .flat_map(|g| (1..=seeds).map(move |seed| (g, seed)))
+        .collect();
+    jobs.into_par_iter()
+        .map(|(g, seed)| {
+            let mut spec = WalkSpec::new(terrains[g].clone(), params, 40.0, seed);
             spec.sim.telemetry = telemetry;
             let mut csv = CsvRecorder::new(Vec::new(), "walk.csv".as_ref(), &spec.robot).unwrap();
             walk_on_sim(&spec, &mut csv, |_| {}).unwrap();
-            logs.push((g, String::from_utf8(csv.finish().unwrap()).unwrap()));
-        }
-    }
-    logs
+            (g, String::from_utf8(csv.finish().unwrap()).unwrap())
+        })
+        .collect()
+}
+
+/// Concrete and three grounds a little off it: 15 % less friction, 30 % softer, and a thin
+/// pile that drags on the foot (a quarter of carpet's).
+fn near_concrete() -> Vec<Terrain> {
+    let base = include_str!("../../sim/src/terrains/concrete.toml");
+    let variant = |name: &str, from: &str, to: &str| {
+        assert!(base.contains(from), "{from}");
+        let text = base.replacen(from, to, 1).replacen(
+            "name = \"concrete\"",
+            &format!("name = \"{name}\""),
+            1,
+        );
+        Terrain::from_toml_str(&text, name).unwrap()
+    };
+    vec![
+        Terrain::builtin("concrete").unwrap(),
+        variant(
+            "concrete, 15 % less friction",
+            "static = 0.95          # rubber on concrete\nkinetic = 0.85",
+            "static = 0.81\nkinetic = 0.72",
+        ),
+        variant(
+            "concrete, 30 % softer",
+            "stiffness = 3.0e4      # N/m, rubber tip on a hard surface",
+            "stiffness = 2.1e4",
+        ),
+        variant(
+            "concrete with a thin pile",
+            "slip_velocity = 0.01   # m/s",
+            "slip_velocity = 0.01\n\n[layer]\nheight = 0.006\nviscous = 4.0\ndry = 0.3\ndry_velocity = 0.02",
+        ),
+    ]
 }
 
 fn synth_logs(sparse: bool, seeds: u64) -> Vec<(usize, String)> {
@@ -321,18 +354,33 @@ fn main() {
     };
     // `--synthetic`: the synthetic trots only (seconds, where the simulator takes minutes).
     if !std::env::args().any(|a| a == "--synthetic") {
+        let sparse = TelemetryConfig {
+            rate_hz: 20.0,
+            drop_probability: 0.3,
+            ..paper
+        };
+        let builtins: Vec<Terrain> = ["concrete", "carpet", "grass", "mulch"]
+            .map(|t| Terrain::builtin(t).unwrap())
+            .into();
         evaluate(
             "PhantomX, 4 terrains × 3 seeds, 25 Hz, 10 % drops",
-            &sim_logs(paper),
+            &sim_logs(paper, &builtins, 3),
             &phantomx,
         );
         evaluate(
             "PhantomX, the same at 20 Hz, 30 % drops",
-            &sim_logs(TelemetryConfig {
-                rate_hz: 20.0,
-                drop_probability: 0.3,
-                ..paper
-            }),
+            &sim_logs(sparse, &builtins, 3),
+            &phantomx,
+        );
+        let near = near_concrete();
+        evaluate(
+            "PhantomX, 4 grounds near concrete × 5 seeds, 25 Hz",
+            &sim_logs(paper, &near, 5),
+            &phantomx,
+        );
+        evaluate(
+            "PhantomX, the same at 20 Hz, 30 % drops",
+            &sim_logs(sparse, &near, 5),
             &phantomx,
         );
     }
