@@ -613,10 +613,27 @@ pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
                     p.leg_height_mm, p.stride_mm, p.current_a, p.speed_mps, p.cost_of_transport
                 )?;
             }
+            for f in &report.failed {
+                writeln!(
+                    out,
+                    "{:>8.1} {:>8.1}   walk failed, left out: {}",
+                    f.leg_height_mm, f.stride_mm, f.reason
+                )?;
+            }
             writeln!(
                 out,
-                "best: L_H {:.1} mm, S_L {:.1} mm, c_T {:.3}",
-                report.best.leg_height_mm, report.best.stride_mm, report.best.cost_of_transport
+                "best: L_H {:.1} mm, S_L {:.1} mm, c_T {:.3}{}",
+                report.best.leg_height_mm,
+                report.best.stride_mm,
+                report.best.cost_of_transport,
+                if report.failed.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " (among the gaits that walked; {} failed)",
+                        report.failed.len()
+                    )
+                }
             )
         })()
     })
@@ -640,6 +657,64 @@ pub struct ReproduceArgs {
     /// Worker threads (default: one per core).
     #[arg(long, value_name = "N")]
     threads: Option<usize>,
+    /// Run only part K of N of the run's independent jobs (every N-th, from the K-th) and
+    /// write them to DIR/shard-K-of-N.json; `terrastride merge` joins the N parts into the
+    /// report. For a cluster: one array task per part (see docs/cluster.md).
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+}
+
+/// `merge`: the parts of a split `reproduce` run into its report.
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// The parts: `shard-K-of-N.json` files, or directories holding them.
+    #[arg(required = true, num_args = 1.., value_name = "PATH")]
+    parts: Vec<PathBuf>,
+    /// Output directory of the report (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "reproduce-report")]
+    out: PathBuf,
+}
+
+/// Run `merge`.
+pub fn merge(args: &MergeArgs) -> anyhow::Result<()> {
+    let mut files = Vec::new();
+    for p in &args.parts {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("cannot read the directory {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    f.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| n.starts_with("shard-") && n.ends_with(".json"))
+                })
+                .collect();
+            if found.is_empty() {
+                bail!("{}: no shard-K-of-N.json in this directory", p.display());
+            }
+            found.sort();
+            files.extend(found);
+        } else {
+            files.push(p.clone());
+        }
+    }
+    let mut parts = Vec::with_capacity(files.len());
+    for f in &files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
+        let part: terrastride_lab::reproduce::ShardResults = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not the results of a reproduce shard", f.display()))?;
+        parts.push(part);
+    }
+    let results = terrastride_lab::reproduce::merge(parts)?;
+    eprintln!(
+        "merge: {} parts of a run of {} terrains, seeds {:?}; writing {}",
+        files.len(),
+        results.spec.terrains.len(),
+        results.spec.seeds,
+        args.out.display()
+    );
+    write_report_and_summary(&results, &args.out)
 }
 
 /// Run `reproduce`.
@@ -667,18 +742,53 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
         rayon::current_num_threads(),
         args.out.display()
     );
+    let shard = args
+        .shard
+        .as_deref()
+        .map(terrastride_lab::reproduce::Shard::parse)
+        .transpose()?;
     let b = bar(
         1,
         "{elapsed_precise} {bar:40} {pos}/{len} jobs, eta {eta}  {msg}",
     );
-    let results = terrastride_lab::reproduce::run(&spec, &|p| {
+    let on_progress = |p: terrastride_lab::reproduce::Progress| {
         b.set_length(p.total as u64);
         b.set_position(p.done as u64);
         b.set_message(p.label);
-    })?;
+    };
+    if let Some(shard) = shard {
+        let part = terrastride_lab::reproduce::run_shard(&spec, shard, &on_progress)?;
+        b.finish_and_clear();
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("cannot create {}", args.out.display()))?;
+        let path = args
+            .out
+            .join(format!("shard-{}-of-{}.json", shard.index, shard.count));
+        std::fs::write(&path, serde_json::to_string(&part)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        let mut out = std::io::stdout().lock();
+        return print_or_pipe(writeln!(
+            out,
+            "part {}/{}: {} jobs in {:.0} s wall-clock; wrote {} (join the parts with `terrastride merge`)",
+            shard.index,
+            shard.count,
+            part.outputs.len(),
+            part.wall_s,
+            path.display()
+        ));
+    }
+    let results = terrastride_lab::reproduce::run(&spec, &on_progress)?;
     b.finish_and_clear();
-    let files = terrastride_lab::report::write(&results, &args.out)?;
-    let stats = terrastride_lab::report::adapt_stats(&results);
+    write_report_and_summary(&results, &args.out)
+}
+
+/// Write the report of a run into `dir` and print its summary.
+fn write_report_and_summary(
+    results: &terrastride_lab::reproduce::ReproduceResults,
+    dir: &std::path::Path,
+) -> anyhow::Result<()> {
+    let files = terrastride_lab::report::write(results, dir)?;
+    let stats = terrastride_lab::report::adapt_stats(results);
     let mut out = std::io::stdout().lock();
     print_or_pipe((|| {
         writeln!(
@@ -713,7 +823,7 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
             out,
             "wrote {} files; open {}",
             files.len(),
-            args.out.join("report.html").display()
+            dir.join("report.html").display()
         )
     })())
 }

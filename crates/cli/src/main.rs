@@ -34,6 +34,9 @@ enum Command {
     /// Reproduce the paper's experiments on the simulator (four terrains, both objectives,
     /// five seeds) into a report with tables and figures. Takes a few minutes.
     Reproduce(experiments::ReproduceArgs),
+    /// Join the parts of a `reproduce` run split with --shard K/N (run on several machines)
+    /// into the report one run would have written, result for result.
+    Merge(experiments::MergeArgs),
     /// Characterise a terrain: sweeps of leg height and stride with Table 2-style trends.
     Characterise(experiments::CharacteriseArgs),
     /// Adapt the gait online with the Dual EKF on a simulated terrain and report %c_T.
@@ -97,6 +100,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Reproduce(args) => experiments::reproduce(&args),
+        Command::Merge(args) => experiments::merge(&args),
         Command::Characterise(args) => experiments::characterise(&args),
         Command::Adapt(args) => experiments::adapt(&args),
         Command::Optimum(args) => experiments::optimum(&args),

@@ -288,3 +288,89 @@ mod mangled_fit_input {
         }
     }
 }
+
+/// Concrete with its ground spring this stiff (N/m).
+fn stiff_concrete(stiffness: &str) -> PathBuf {
+    let text = include_str!("../../sim/src/terrains/concrete.toml").replacen(
+        "stiffness = 3.0e4      # N/m, rubber tip on a hard surface",
+        &format!("stiffness = {stiffness}"),
+        1,
+    );
+    write(&format!("stiff-{stiffness}.toml"), &text)
+}
+
+#[test]
+fn a_terrain_the_step_cannot_integrate_is_refused_by_every_simulating_command() {
+    let stiff = stiff_concrete("1.0e6");
+    let path = stiff.to_str().unwrap();
+    for args in [
+        vec![
+            "walk",
+            "--terrain-file",
+            path,
+            "--leg-height",
+            "30",
+            "--stride",
+            "150",
+            "--duration",
+            "5",
+        ],
+        vec!["optimum", "--terrain-file", path],
+        vec!["adapt", "--terrain-file", path],
+        vec!["adapt", "--terrain-file", path, "--json"],
+        vec!["characterise", "--terrain-file", path],
+    ] {
+        let o = fails_with(
+            &args,
+            "ground.stiffness = 1000000 N/m cannot be integrated stably",
+        );
+        assert!(
+            stderr(&o).contains("up to 2.900e5 N/m"),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            !out.contains("best:") && !out.contains("%c_T"),
+            "{args:?} printed a result: {out}"
+        );
+    }
+    // A smaller physics step integrates it.
+    let o = terrastride(&[
+        "walk",
+        "--terrain-file",
+        path,
+        "--leg-height",
+        "30",
+        "--stride",
+        "150",
+        "--duration",
+        "2",
+        "--dt-ms",
+        "0.25",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn shards_and_merges_that_make_no_run_are_refused() {
+    fails_with(
+        &["reproduce", "--shard", "0/3"],
+        "is not K/N with 1 <= K <= N",
+    );
+    fails_with(
+        &["reproduce", "--shard", "4/3"],
+        "is not K/N with 1 <= K <= N",
+    );
+    let empty = temp_file("no-shards");
+    std::fs::create_dir_all(&empty).unwrap();
+    fails_with(
+        &["merge", empty.to_str().unwrap()],
+        "no shard-K-of-N.json in this directory",
+    );
+    let junk = write("shard-1-of-1.json", "{\"spec\": 3}");
+    fails_with(
+        &["merge", junk.to_str().unwrap()],
+        "not the results of a reproduce shard",
+    );
+}

@@ -456,7 +456,8 @@ pub fn run_trial<P: Plant>(
             &stages.adapted_params,
             &after,
         ),
-        percent_cot: percent_cost_of_transport(init, after).unwrap_or(f64::INFINITY),
+        percent_cot: percent_cost_of_transport(init, after)
+            .map_err(LabError::PercentCostOfTransport)?,
         converged: stages.converged,
         convergence_time_s: stages.convergence_time_s,
         adapt_cycles: stages.adapt_cycles,

@@ -291,9 +291,16 @@ impl SimServoBackend {
     /// The emulator's clock starts at 0 when it starts, so `hexapod` should be at time 0 (a
     /// robot already at time `t` stands still until the clock passes `t`).
     ///
+    /// It runs with [`UpsetLimits::OFF`](terrastride_sim::hexapod::UpsetLimits::OFF): a robot
+    /// on a bus may be switched limp and fall, and the emulator goes on.
+    ///
     /// [`RobotDescription::servo_map`]: terrastride_gait::robot::RobotDescription::servo_map
     pub fn new(mut hexapod: Hexapod) -> Self {
         hexapod.reset_stats();
+        // A robot on a bus may be switched limp and fall: the emulator goes on simulating it
+        // (with no collision shape on the body, a collapsed robot sinks through the floor),
+        // and what it reports is the servos', not a gait's.
+        hexapod.set_upset_limits(terrastride_sim::hexapod::UpsetLimits::OFF);
         let map = hexapod.robot().servo_map();
         let mut joint_of_id = vec![None; 256];
         for (k, ch) in map.channels().iter().enumerate() {

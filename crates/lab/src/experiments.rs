@@ -256,7 +256,8 @@ pub fn measured_walk(params: GaitParams, cycles: u32) -> FixedWalk {
     FixedWalk::new(params, MEASURE_SETTLE_S, MEASURE_FIRST_CYCLE, cycles)
 }
 
-/// One fixed-gait measurement on the simulator ([`measured_walk`]).
+/// One fixed-gait measurement on the simulator ([`measured_walk`]); a failed walk's error
+/// names the gait.
 pub fn measure_gait(
     terrain: &Terrain,
     seed: u64,
@@ -280,7 +281,16 @@ pub fn measure_gait_observed(
 ) -> Result<FixedReport, LabError> {
     let robot = RobotDescription::phantomx();
     let mut plant = hexapod(terrain.clone(), seed)?;
-    walk_fixed(&mut plant, &robot, walk, observer)
+    walk_fixed(&mut plant, &robot, walk, observer).map_err(|e| match e {
+        // The terrain refused before any walking: not this gait's failure.
+        LabError::Sim(_) => e,
+        e => LabError::GaitWalk {
+            leg_height_mm: walk.params.leg_height_m * 1e3,
+            stride_mm: walk.params.stride_m * 1e3,
+            frequency_hz: walk.params.frequency_hz,
+            source: Box::new(e),
+        },
+    })
 }
 
 /// A trial of a sweep as it starts: which one, and how it is walked and measured (what a
@@ -379,6 +389,21 @@ pub struct OptimumReport {
     pub points: Vec<OptimumPoint>,
     /// The lowest c_T found.
     pub best: OptimumPoint,
+    /// Gaits whose walk failed (the robot tipped over, lost its feet, went through the
+    /// ground): left out of the search, each with why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failed: Vec<FailedGait>,
+}
+
+/// A gait of the optimum search whose walk failed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FailedGait {
+    /// Leg height, mm.
+    pub leg_height_mm: f64,
+    /// Stride, mm.
+    pub stride_mm: f64,
+    /// The error, with its causes.
+    pub reason: String,
 }
 
 /// The coarse grid of the optimum search: L_H 20/30/40/50 mm × S_L at 40, 60, 80 and 100 %
@@ -534,12 +559,20 @@ pub fn optimum_on_terrain(
         progress(d, total.load(Ordering::Relaxed));
         Ok(optimum_point(&r))
     };
-    let no_progress = || LabError::Spec {
+    let mut failed = Vec::new();
+    let no_progress = |failed: &[FailedGait]| LabError::Spec {
         field: "optimum",
-        reason: "no gait of the search moved the robot forward".into(),
+        reason: match failed.first() {
+            Some(f) => format!(
+                "no gait of the search moved the robot forward; {} walks failed, the first: {}",
+                failed.len(),
+                f.reason
+            ),
+            None => "no gait of the search moved the robot forward".into(),
+        },
     };
-    let mut points: Vec<OptimumPoint> = grid.par_iter().map(walk).collect::<Result<_, _>>()?;
-    let best = best_point(&points).ok_or_else(no_progress)?;
+    let mut points = keep_walked(grid.par_iter().map(walk).collect(), &mut failed)?;
+    let best = best_point(&points).ok_or_else(|| no_progress(&failed))?;
     let refine = optimum_refinement(
         &bounds,
         &GaitParams {
@@ -549,13 +582,41 @@ pub fn optimum_on_terrain(
         },
     );
     total.store(grid.len() + refine.len(), Ordering::Relaxed);
-    let more: Vec<OptimumPoint> = refine.par_iter().map(walk).collect::<Result<_, _>>()?;
+    let more = keep_walked(refine.par_iter().map(walk).collect(), &mut failed)?;
     points.extend(more);
-    let best = best_point(&points).ok_or_else(no_progress)?;
+    let best = best_point(&points).ok_or_else(|| no_progress(&failed))?;
     Ok(OptimumReport {
         terrain: terrain.name.clone(),
         seed,
         points,
         best,
+        failed,
     })
+}
+
+/// The points of the gaits that walked; a gait whose walk failed goes to `failed` with its
+/// reason, and any other error ends the search.
+fn keep_walked(
+    results: Vec<Result<OptimumPoint, LabError>>,
+    failed: &mut Vec<FailedGait>,
+) -> Result<Vec<OptimumPoint>, LabError> {
+    let mut points = Vec::new();
+    for r in results {
+        match r {
+            Ok(p) => points.push(p),
+            Err(e) => match &e {
+                LabError::GaitWalk {
+                    leg_height_mm,
+                    stride_mm,
+                    ..
+                } => failed.push(FailedGait {
+                    leg_height_mm: *leg_height_mm,
+                    stride_mm: *stride_mm,
+                    reason: terrastride_gait::error::chain(&e),
+                }),
+                _ => return Err(e),
+            },
+        }
+    }
+    Ok(points)
 }

@@ -100,6 +100,26 @@ pub enum LabError {
         /// Why.
         reason: String,
     },
+    /// A gait of a sweep or a search whose walk failed (the robot tipped over, lost its feet,
+    /// the simulation diverged): no figure of the sweep is reported.
+    #[error(
+        "the walk at L_H {leg_height_mm:.1} mm, S_L {stride_mm:.1} mm, {frequency_hz} Hz failed"
+    )]
+    GaitWalk {
+        /// Leg height, mm.
+        leg_height_mm: f64,
+        /// Stride, mm.
+        stride_mm: f64,
+        /// Step frequency, Hz.
+        frequency_hz: f64,
+        /// Why.
+        #[source]
+        source: Box<LabError>,
+    },
+    /// Eq. 3's ratio is undefined: a window's current or speed is not positive (the robot did
+    /// not move forward, or the plant gave no current).
+    #[error("%c_T (Eq. 3) is undefined for this trial")]
+    PercentCostOfTransport(#[source] terrastride_core::cot::CotError),
     /// The trial ran out of time before its windows were complete.
     #[error("the trial did not complete its windows within {max_duration_s:.1} s of plant time")]
     Incomplete {

@@ -21,9 +21,8 @@ use terrastride_sim::terrain::{BUILTIN_NAMES, Terrain};
 use crate::LabError;
 use crate::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
 use crate::experiments::{
-    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, TerrainClass, best_point,
-    characterise_report, measure_gait, optimum_grid, optimum_point, optimum_refinement,
-    sweep_trials,
+    CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, TerrainClass,
+    characterise_report, measure_gait, optimum_grid, optimum_on_terrain, sweep_trials,
 };
 use crate::sim::adapt_on_terrain;
 use crate::trial::{DEFAULT_CONTROL_PERIOD_S, NoObserver, Stages, Tick, Trial};
@@ -122,20 +121,152 @@ pub struct Progress {
     pub label: String,
 }
 
-enum Job {
-    Sweep(usize, usize),
-    Grid(usize, usize),
-    Adapt(usize, ObjectiveKind, u64),
-    Course,
+/// One independent job of a run: a fresh, seeded simulator (or, for an optimum, a search of
+/// fresh simulators), so that jobs can run in any order, on any thread or machine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobId {
+    /// The terrain-change course.
     ChangeCourse,
+    /// An adaptation trial: terrain index, objective, seed.
+    Adapt {
+        /// Index into the spec's terrains.
+        terrain: usize,
+        /// The objective.
+        objective: ObjectiveKind,
+        /// The trial's seed.
+        seed: u64,
+    },
+    /// The Figure 3 course.
+    Course,
+    /// A trial of the characterisation sweep: terrain index, index in [`sweep_trials`].
+    Sweep {
+        /// Index into the spec's terrains.
+        terrain: usize,
+        /// Index in [`sweep_trials`] order.
+        trial: usize,
+    },
+    /// The optimum search on a terrain (its grid, then the refinement around the grid's best).
+    Optimum {
+        /// Index into the spec's terrains.
+        terrain: usize,
+    },
 }
 
-enum Output {
-    Sweep(usize, usize, SweepTrial),
-    Grid(usize, usize, crate::experiments::OptimumPoint),
-    Adapt(usize, ObjectiveKind, u64, Box<AdaptReport>),
-    Course(CourseTrace),
+/// What a job measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobOutput {
+    /// [`JobId::ChangeCourse`].
     ChangeCourse(Box<crate::course::CourseReport>),
+    /// [`JobId::Adapt`].
+    Adapt {
+        /// Index into the spec's terrains.
+        terrain: usize,
+        /// The objective.
+        objective: ObjectiveKind,
+        /// The trial's seed.
+        seed: u64,
+        /// The trial.
+        report: Box<AdaptReport>,
+    },
+    /// [`JobId::Course`].
+    Course(CourseTrace),
+    /// [`JobId::Sweep`].
+    Sweep {
+        /// Index into the spec's terrains.
+        terrain: usize,
+        /// Index in [`sweep_trials`] order.
+        trial: usize,
+        /// The trial.
+        result: SweepTrial,
+    },
+    /// [`JobId::Optimum`].
+    Optimum {
+        /// Index into the spec's terrains.
+        terrain: usize,
+        /// The search.
+        report: OptimumReport,
+    },
+}
+
+impl JobOutput {
+    /// The job this is the output of.
+    pub fn id(&self) -> JobId {
+        match self {
+            JobOutput::ChangeCourse(_) => JobId::ChangeCourse,
+            JobOutput::Adapt {
+                terrain,
+                objective,
+                seed,
+                ..
+            } => JobId::Adapt {
+                terrain: *terrain,
+                objective: *objective,
+                seed: *seed,
+            },
+            JobOutput::Course(_) => JobId::Course,
+            JobOutput::Sweep { terrain, trial, .. } => JobId::Sweep {
+                terrain: *terrain,
+                trial: *trial,
+            },
+            JobOutput::Optimum { terrain, .. } => JobId::Optimum { terrain: *terrain },
+        }
+    }
+}
+
+/// Part `index` (1-based) of `count` of a run's jobs: every `count`-th job of [`plan`],
+/// starting at the `index`-th, so that each part gets long and short jobs alike.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// Which part, 1..=count.
+    pub index: usize,
+    /// How many parts.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole run.
+    pub const ALL: Shard = Shard { index: 1, count: 1 };
+
+    /// `K/N`, as the command line gives it.
+    pub fn parse(text: &str) -> Result<Self, LabError> {
+        let bad = || LabError::Spec {
+            field: "shard",
+            reason: format!("{text:?} is not K/N with 1 <= K <= N (e.g. 2/8)"),
+        };
+        let (k, n) = text.split_once('/').ok_or_else(bad)?;
+        let (index, count): (usize, usize) = (
+            k.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// This part's jobs of `plan`, in plan order.
+    pub fn jobs(self, plan: &[JobId]) -> Vec<JobId> {
+        plan.iter()
+            .enumerate()
+            .filter(|(i, _)| i % self.count == self.index - 1)
+            .map(|(_, j)| *j)
+            .collect()
+    }
+}
+
+/// A part of a run, as `reproduce --shard K/N` writes it for `merge`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShardResults {
+    /// The run's specification (every part of one run has the same).
+    pub spec: ReproduceSpec,
+    /// Which part.
+    pub shard: Shard,
+    /// What its jobs measured, in plan order.
+    pub outputs: Vec<JobOutput>,
+    /// Its wall-clock time, s.
+    pub wall_s: f64,
 }
 
 /// The patches of the Figure 3 course, in course order (the robot starts on grass).
@@ -229,12 +360,148 @@ pub fn walk_course(patch_m: f64, seed: u64) -> Result<CourseTrace, LabError> {
     })
 }
 
+/// The run's jobs in the order they are started (longest first, so the pool's tail is short).
+pub fn plan(spec: &ReproduceSpec) -> Vec<JobId> {
+    let n = spec.terrains.len();
+    let sweep = sweep_trials(&spec.characterise).len();
+    let mut jobs = Vec::new();
+    if spec.change_course.is_some() {
+        jobs.push(JobId::ChangeCourse);
+    }
+    for terrain in 0..n {
+        for objective in ObjectiveKind::ALL {
+            for &seed in &spec.seeds {
+                jobs.push(JobId::Adapt {
+                    terrain,
+                    objective,
+                    seed,
+                });
+            }
+        }
+    }
+    jobs.push(JobId::Course);
+    for terrain in 0..n {
+        jobs.push(JobId::Optimum { terrain });
+        for trial in 0..sweep {
+            jobs.push(JobId::Sweep { terrain, trial });
+        }
+    }
+    jobs
+}
+
 /// Run everything; `progress` is called from worker threads as jobs finish.
 pub fn run(
     spec: &ReproduceSpec,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<ReproduceResults, LabError> {
     let wall0 = std::time::Instant::now();
+    let outputs = run_jobs(spec, &plan(spec), progress)?;
+    assemble(spec, outputs, wall0.elapsed().as_secs_f64())
+}
+
+/// Run one part of a run ([`Shard`]): its jobs' outputs, for [`merge`].
+pub fn run_shard(
+    spec: &ReproduceSpec,
+    shard: Shard,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<ShardResults, LabError> {
+    let wall0 = std::time::Instant::now();
+    let outputs = run_jobs(spec, &shard.jobs(&plan(spec)), progress)?;
+    Ok(ShardResults {
+        spec: spec.clone(),
+        shard,
+        outputs,
+        wall_s: wall0.elapsed().as_secs_f64(),
+    })
+}
+
+/// A set of parts that do not make one run.
+#[derive(Debug, thiserror::Error)]
+pub enum MergeError {
+    /// No part given.
+    #[error("no shard results given")]
+    Empty,
+    /// Parts of different runs.
+    #[error("shard {a} and shard {b} are parts of different runs (their specifications differ)")]
+    OtherRun {
+        /// One part, `K/N`.
+        a: String,
+        /// The other.
+        b: String,
+    },
+    /// A run split a different number of ways.
+    #[error("shard {a} and shard {b} split the run a different number of ways")]
+    OtherSplit {
+        /// One part.
+        a: String,
+        /// The other.
+        b: String,
+    },
+    /// A part given twice.
+    #[error("shard {0} is given twice")]
+    Twice(String),
+    /// Parts missing.
+    #[error("shards missing: {}", .0.join(", "))]
+    Missing(Vec<String>),
+    /// A part whose outputs are not the jobs its place in the split gives.
+    #[error("shard {0} does not hold the jobs of its part of the run")]
+    WrongJobs(String),
+    /// The parts measured, but the run could not be assembled.
+    #[error(transparent)]
+    Lab(#[from] LabError),
+}
+
+/// Join the parts of one run into its results: the same, field for field, as [`run`] of the
+/// whole; its wall time is the longest part's (as when the parts run side by side).
+pub fn merge(parts: Vec<ShardResults>) -> Result<ReproduceResults, MergeError> {
+    let name = |s: &Shard| format!("{}/{}", s.index, s.count);
+    let first = parts.first().ok_or(MergeError::Empty)?;
+    let (spec, count) = (first.spec.clone(), first.shard.count);
+    let plan = plan(&spec);
+    let mut seen = vec![false; count];
+    for p in &parts {
+        if p.spec != spec {
+            return Err(MergeError::OtherRun {
+                a: name(&first.shard),
+                b: name(&p.shard),
+            });
+        }
+        if p.shard.count != count {
+            return Err(MergeError::OtherSplit {
+                a: name(&first.shard),
+                b: name(&p.shard),
+            });
+        }
+        let k = p.shard.index;
+        if k == 0 || k > count {
+            return Err(MergeError::WrongJobs(name(&p.shard)));
+        }
+        if std::mem::replace(&mut seen[k - 1], true) {
+            return Err(MergeError::Twice(name(&p.shard)));
+        }
+        let ids: Vec<JobId> = p.outputs.iter().map(JobOutput::id).collect();
+        if ids != p.shard.jobs(&plan) {
+            return Err(MergeError::WrongJobs(name(&p.shard)));
+        }
+    }
+    let missing: Vec<String> = (1..=count)
+        .filter(|k| !seen[k - 1])
+        .map(|k| format!("{k}/{count}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(MergeError::Missing(missing));
+    }
+    let wall_s = parts.iter().map(|p| p.wall_s).fold(0.0, f64::max);
+    let outputs = parts.into_iter().flat_map(|p| p.outputs).collect();
+    Ok(assemble(&spec, outputs, wall_s)?)
+}
+
+/// Run `jobs` of `spec` on rayon's pool; their outputs in the order of `jobs`.
+pub fn run_jobs(
+    spec: &ReproduceSpec,
+    jobs: &[JobId],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Vec<JobOutput>, LabError> {
     let robot = RobotDescription::phantomx();
     let bounds = GaitBounds::for_robot(&robot);
     let f = spec.adapt.initial.frequency_hz;
@@ -245,30 +512,15 @@ pub fn run(
         .collect::<Result<_, _>>()?;
     let sweep = sweep_trials(&spec.characterise);
     let grid = optimum_grid(&bounds, f);
-
-    // Longest first, so the pool's tail is short.
-    let mut jobs = Vec::new();
-    if spec.change_course.is_some() {
-        jobs.push(Job::ChangeCourse);
-    }
-    for ti in 0..terrains.len() {
-        for o in ObjectiveKind::ALL {
-            for &s in &spec.seeds {
-                jobs.push(Job::Adapt(ti, o, s));
-            }
-        }
-    }
-    jobs.push(Job::Course);
-    for ti in 0..terrains.len() {
-        for i in 0..sweep.len() {
-            jobs.push(Job::Sweep(ti, i));
-        }
-        for i in 0..grid.len() {
-            jobs.push(Job::Grid(ti, i));
-        }
-    }
-    let refinements_max = 4 * terrains.len();
-    let total = jobs.len() + refinements_max;
+    // An optimum search counts each of its gaits (the grid and at most 4 refinements).
+    let optimum_walks = grid.len() + 4;
+    let total: usize = jobs
+        .iter()
+        .map(|j| match j {
+            JobId::Optimum { .. } => optimum_walks,
+            _ => 1,
+        })
+        .sum();
     let done = AtomicUsize::new(0);
     let finish = |label: String| {
         let d = done.fetch_add(1, Ordering::Relaxed) + 1;
@@ -279,134 +531,169 @@ pub fn run(
         });
     };
     let seed = spec.seed;
-    let outputs: Vec<Output> = jobs
-        .par_iter()
-        .map(|job| -> Result<Output, LabError> {
-            let out = match *job {
-                Job::Sweep(ti, i) => {
-                    let (sw, value, p) = sweep[i];
-                    let report = measure_gait(&terrains[ti], seed, p, spec.characterise.cycles)?;
+    jobs.par_iter()
+        .map(|job| -> Result<JobOutput, LabError> {
+            Ok(match *job {
+                JobId::Sweep { terrain, trial } => {
+                    let (sw, value, p) = sweep[trial];
+                    let report =
+                        measure_gait(&terrains[terrain], seed, p, spec.characterise.cycles)?;
                     finish(format!(
                         "characterise {} {:?} {value} mm",
-                        spec.terrains[ti], sw
+                        spec.terrains[terrain], sw
                     ));
-                    Output::Sweep(
-                        ti,
-                        i,
-                        SweepTrial {
+                    JobOutput::Sweep {
+                        terrain,
+                        trial,
+                        result: SweepTrial {
                             sweep: sw,
                             value_mm: value,
                             report,
                         },
-                    )
+                    }
                 }
-                Job::Grid(ti, i) => {
-                    let r = measure_gait(&terrains[ti], seed, grid[i], spec.optimum_cycles)?;
-                    finish(format!("optimum {} grid {}", spec.terrains[ti], i + 1));
-                    Output::Grid(ti, i, optimum_point(&r))
+                JobId::Optimum { terrain } => {
+                    let walked = AtomicUsize::new(0);
+                    let report = optimum_on_terrain(
+                        &terrains[terrain],
+                        seed,
+                        spec.optimum_cycles,
+                        f,
+                        &|_, _| {
+                            walked.fetch_add(1, Ordering::Relaxed);
+                            finish(format!("optimum {}", spec.terrains[terrain]));
+                        },
+                    )?;
+                    // Account for refinements that were not needed, so the bar ends full.
+                    for _ in walked.load(Ordering::Relaxed)..optimum_walks {
+                        finish(format!(
+                            "optimum {} (refinement not needed)",
+                            spec.terrains[terrain]
+                        ));
+                    }
+                    let report = OptimumReport {
+                        terrain: spec.terrains[terrain].clone(),
+                        ..report
+                    };
+                    JobOutput::Optimum { terrain, report }
                 }
-                Job::Adapt(ti, o, s) => {
+                JobId::Adapt {
+                    terrain,
+                    objective,
+                    seed,
+                } => {
                     let mut a = spec.adapt.clone();
-                    a.objective = o;
-                    let r = adapt_on_terrain(&spec.terrains[ti], s, &a, |_| {})?;
-                    finish(format!("adapt {} {} seed {s}", spec.terrains[ti], o.name()));
-                    Output::Adapt(ti, o, s, Box::new(r))
+                    a.objective = objective;
+                    let r = adapt_on_terrain(&spec.terrains[terrain], seed, &a, |_| {})?;
+                    finish(format!(
+                        "adapt {} {} seed {seed}",
+                        spec.terrains[terrain],
+                        objective.name()
+                    ));
+                    JobOutput::Adapt {
+                        terrain,
+                        objective,
+                        seed,
+                        report: Box::new(r),
+                    }
                 }
-                Job::Course => {
+                JobId::Course => {
                     let c = walk_course(spec.course_patch_m, seed)?;
                     finish("course grass → mulch → concrete".to_string());
-                    Output::Course(c)
+                    JobOutput::Course(c)
                 }
-                Job::ChangeCourse => {
+                JobId::ChangeCourse => {
                     let c = spec.change_course.as_ref().ok_or(LabError::Spec {
                         field: "change_course",
                         reason: "no course given".into(),
                     })?;
                     let r = crate::course::course_on_sim(c, seed)?;
                     finish(format!("terrain-change course {}", c.patches.join(" → ")));
-                    Output::ChangeCourse(Box::new(r))
+                    JobOutput::ChangeCourse(Box::new(r))
                 }
-            };
-            Ok(out)
+            })
         })
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
 
+/// The results of a run from every job's output (in any order); `wall_s` is recorded as the
+/// run's wall time.
+pub fn assemble(
+    spec: &ReproduceSpec,
+    outputs: Vec<JobOutput>,
+    wall_s: f64,
+) -> Result<ReproduceResults, LabError> {
+    let f = spec.adapt.initial.frequency_hz;
+    let sweep = sweep_trials(&spec.characterise);
+    let terrains: Vec<Terrain> = spec
+        .terrains
+        .iter()
+        .map(|n| Terrain::builtin(n))
+        .collect::<Result<_, _>>()?;
+    let missing = |what: String| LabError::Spec {
+        field: "reproduce",
+        reason: format!("no result for {what}"),
+    };
     let n = terrains.len();
     let mut sweeps: Vec<Vec<Option<SweepTrial>>> = vec![vec![None; sweep.len()]; n];
-    let mut grids: Vec<Vec<Option<crate::experiments::OptimumPoint>>> =
-        vec![vec![None; grid.len()]; n];
+    let mut optima: Vec<Option<OptimumReport>> = vec![None; n];
     let mut adapt = Vec::new();
     let mut course = None;
     let mut change_course = None;
     for o in outputs {
         match o {
-            Output::Sweep(t, i, s) => sweeps[t][i] = Some(s),
-            Output::Grid(t, i, p) => grids[t][i] = Some(p),
-            Output::Adapt(t, o, s, r) => adapt.push((t, o, s, r)),
-            Output::Course(c) => course = Some(c),
-            Output::ChangeCourse(c) => change_course = Some(*c),
+            JobOutput::Sweep {
+                terrain,
+                trial,
+                result,
+            } => sweeps[terrain][trial] = Some(result),
+            JobOutput::Optimum { terrain, report } => optima[terrain] = Some(report),
+            JobOutput::Adapt {
+                terrain,
+                objective,
+                seed,
+                report,
+            } => adapt.push((terrain, objective, seed, report)),
+            JobOutput::Course(c) => course = Some(c),
+            JobOutput::ChangeCourse(c) => change_course = Some(*c),
         }
     }
     adapt.sort_by_key(|(t, o, s, _)| (*t, *o as u8, *s));
 
-    // Refine the optimum around each terrain's best grid point.
-    let mut refine_jobs = Vec::new();
-    let mut grid_points: Vec<Vec<crate::experiments::OptimumPoint>> = Vec::new();
-    for (ti, g) in grids.into_iter().enumerate() {
-        let pts: Vec<_> = g.into_iter().flatten().collect();
-        if let Some(b) = best_point(&pts) {
-            let best = GaitParams {
-                leg_height_m: b.leg_height_mm * 1e-3,
-                stride_m: b.stride_mm * 1e-3,
-                frequency_hz: f,
-            };
-            for p in optimum_refinement(&bounds, &best) {
-                refine_jobs.push((ti, p));
-            }
-        }
-        grid_points.push(pts);
-    }
-    let refined: Vec<(usize, crate::experiments::OptimumPoint)> = refine_jobs
-        .par_iter()
-        .map(|&(ti, p)| -> Result<_, LabError> {
-            let r = measure_gait(&terrains[ti], seed, p, spec.optimum_cycles)?;
-            finish(format!("optimum {} refine", spec.terrains[ti]));
-            Ok((ti, optimum_point(&r)))
-        })
-        .collect::<Result<_, _>>()?;
-    // Account for refinements that were not needed, so the bar ends full.
-    for _ in refine_jobs.len()..refinements_max {
-        finish("optimum refine (not needed)".to_string());
-    }
-    for (ti, p) in refined {
-        grid_points[ti].push(p);
-    }
-
     let mut characterise = Vec::new();
     let mut optimum = Vec::new();
     for ti in 0..n {
-        let trials: Vec<SweepTrial> = sweeps[ti].iter().flatten().cloned().collect();
+        let trials: Vec<SweepTrial> = std::mem::take(&mut sweeps[ti])
+            .into_iter()
+            .enumerate()
+            .map(|(i, t)| {
+                t.ok_or_else(|| missing(format!("{} sweep trial {i}", spec.terrains[ti])))
+            })
+            .collect::<Result<_, _>>()?;
         characterise.push(characterise_report(
             &spec.terrains[ti],
             TerrainClass::of(&terrains[ti]),
-            seed,
+            spec.seed,
             &spec.characterise,
             trials,
         ));
-        let points = std::mem::take(&mut grid_points[ti]);
-        if let Some(best) = best_point(&points) {
-            optimum.push(OptimumReport {
-                terrain: spec.terrains[ti].clone(),
-                seed,
-                points,
-                best,
-            });
-        }
+        optimum.push(
+            optima[ti]
+                .take()
+                .ok_or_else(|| missing(format!("the optimum on {}", spec.terrains[ti])))?,
+        );
     }
-    let course = course.ok_or(LabError::Spec {
-        field: "course",
-        reason: "the course walk did not run".to_string(),
-    })?;
+    let course = course.ok_or_else(|| missing("the course walk".to_string()))?;
+    if spec.change_course.is_some() && change_course.is_none() {
+        return Err(missing("the terrain-change course".to_string()));
+    }
+    let expected_adapt = n * ObjectiveKind::ALL.len() * spec.seeds.len();
+    if adapt.len() != expected_adapt {
+        return Err(missing(format!(
+            "{} of {expected_adapt} adaptation trials",
+            expected_adapt - adapt.len().min(expected_adapt)
+        )));
+    }
     let adapt: Vec<(String, u64, AdaptReport)> = adapt
         .into_iter()
         .map(|(t, _, s, r)| (spec.terrains[t].clone(), s, *r))
@@ -436,7 +723,7 @@ pub fn run(
         adapt,
         course,
         change_course,
-        wall_s: wall0.elapsed().as_secs_f64(),
+        wall_s,
         simulated_s,
     })
 }

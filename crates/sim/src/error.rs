@@ -95,4 +95,77 @@ pub enum SimError {
         /// Time, s.
         time_s: f64,
     },
+    /// A terrain whose contact the physics step cannot integrate stably.
+    #[error(transparent)]
+    UnstableTerrain(Box<UnstableContact>),
+    /// The body tipped past the plant's limit: what follows is not walking.
+    #[error(
+        "the robot tipped over at t = {time_s:.3} s: its body is {tilt_deg:.0}° from upright \
+         (limit {limit_deg:.0}°); no gait is measured from this walk"
+    )]
+    TippedOver {
+        /// Time, s.
+        time_s: f64,
+        /// The body's tilt from upright, degrees.
+        tilt_deg: f64,
+        /// The limit, degrees.
+        limit_deg: f64,
+    },
+    /// No foot touched the ground for longer than the plant's limit.
+    #[error(
+        "the robot's feet left the ground at t = {time_s:.3} s: none touched it for \
+         {airborne_s:.3} s (limit {limit_s:.3} s); no gait is measured from this walk"
+    )]
+    Airborne {
+        /// Time, s.
+        time_s: f64,
+        /// Time since a foot last touched the ground, s.
+        airborne_s: f64,
+        /// The limit, s.
+        limit_s: f64,
+    },
+    /// The body's centre went below the ground: the body has no collision shape, so a robot
+    /// that sags or collapses this far would pass through the floor.
+    #[error(
+        "the robot's body went through the ground at t = {time_s:.3} s (its centre {depth_m:.3} m \
+         below the surface): it collapsed; no gait is measured from this walk"
+    )]
+    ThroughGround {
+        /// Time, s.
+        time_s: f64,
+        /// Depth of the body's centre below the ground surface, m.
+        depth_m: f64,
+    },
+}
+
+/// A terrain field whose spring or damper the physics step cannot integrate stably (see
+/// `hexapod::CONTACT_STABILITY_LIMIT`).
+#[derive(Clone, Debug, PartialEq, Error)]
+#[error(
+    "{terrain}: {field} = {value} {unit} cannot be integrated stably with a {step_ms} ms \
+     physics step: on a {leg_mass_kg:.3} kg leg it gives {criterion} = {ratio:.2}, above the \
+     limit {limit}; {field} up to {max_value:.3e} {unit} would do (with the other parameters \
+     as they are), or a smaller step"
+)]
+pub struct UnstableContact {
+    /// The terrain's name.
+    pub terrain: String,
+    /// The field at fault, dotted (with `patches[i].` on a course).
+    pub field: String,
+    /// Its value.
+    pub value: f64,
+    /// Its unit.
+    pub unit: &'static str,
+    /// The physics step, ms.
+    pub step_ms: f64,
+    /// The mass the contact acts on: one leg, kg.
+    pub leg_mass_kg: f64,
+    /// The quantity bounded, as a formula.
+    pub criterion: &'static str,
+    /// Its value here.
+    pub ratio: f64,
+    /// Its bound.
+    pub limit: f64,
+    /// The largest value of the field within the bound.
+    pub max_value: f64,
 }

@@ -42,7 +42,7 @@ use terrastride_gait::plant::{
 use terrastride_gait::robot::RobotDescription;
 
 use crate::contact::{FootContact, Ground};
-use crate::error::SimError;
+use crate::error::{SimError, UnstableContact};
 use crate::rng::Rng;
 use crate::servo::ServoModel;
 use crate::terrain::Terrain;
@@ -161,7 +161,51 @@ pub struct SimConfig {
     pub load_reading: LoadReading,
     /// Joint representation.
     pub joints: JointModel,
+    /// When a walk stops being a walk: the plant stops with an error past these.
+    pub upset: UpsetLimits,
 }
+
+/// The limits past which the plant refuses to go on: a robot that tipped over or left the
+/// ground is not walking, and nothing measured from it is a gait's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpsetLimits {
+    /// Largest tilt of the body from upright, degrees (`acos` of the body z axis's world z).
+    pub max_tilt_deg: f64,
+    /// Longest time with no foot on the ground, s.
+    pub max_airborne_s: f64,
+    /// Deepest the body's centre may go below the ground surface, m (the body has no
+    /// collision shape: below the surface, the robot has collapsed through the floor).
+    pub max_body_depth_m: f64,
+}
+
+impl Default for UpsetLimits {
+    /// 60° (a walking hexapod stays within a few degrees), 0.5 s (half a 1 Hz cycle: a
+    /// tripod always has three feet down) and the body's centre at the surface.
+    fn default() -> Self {
+        Self {
+            max_tilt_deg: 60.0,
+            max_airborne_s: 0.5,
+            max_body_depth_m: 0.0,
+        }
+    }
+}
+
+impl UpsetLimits {
+    /// No limits: the plant goes on whatever the robot does (the emulated servo bus, which
+    /// stands in for a robot that may be switched limp and fall).
+    pub const OFF: Self = Self {
+        max_tilt_deg: 180.0,
+        max_airborne_s: f64::INFINITY,
+        max_body_depth_m: f64::INFINITY,
+    };
+}
+
+/// The explicit integration bound the contact law's springs and dampers must keep, with a
+/// factor of 2 to spare: `h²k/m + 2hc/m ≤ 2` for a spring `k` and damper `c` on a mass `m`
+/// stepped with `h` (symplectic Euler is stable to 4). `m` is one leg's mass: with the servos
+/// holding, the foot's contact moves the whole leg. Measured at 1 ms on the PhantomX
+/// (0.185 kg a leg, bound 4 at k = 7.4·10⁵ N/m): concrete at 5·10⁵ N/m walks, at 10⁶ it flips.
+pub const CONTACT_STABILITY_LIMIT: f64 = 2.0;
 
 impl Default for SimConfig {
     fn default() -> Self {
@@ -182,6 +226,7 @@ impl Default for SimConfig {
             goal_drop_probability: 0.0,
             load_reading: LoadReading::Torque,
             joints: JointModel::Multibody,
+            upset: UpsetLimits::default(),
         }
     }
 }
@@ -197,6 +242,24 @@ impl SimConfig {
         };
         if !(self.dt_s.is_finite() && self.dt_s > 0.0 && self.dt_s <= 0.01) {
             return bad("dt_s", self.dt_s, "must be in (0, 0.01] s");
+        }
+        let u = &self.upset;
+        if !(u.max_tilt_deg > 0.0 && u.max_tilt_deg <= 180.0) {
+            return bad(
+                "upset.max_tilt_deg",
+                u.max_tilt_deg,
+                "must be in (0, 180] degrees",
+            );
+        }
+        if u.max_airborne_s.is_nan() || u.max_airborne_s <= 0.0 {
+            return bad("upset.max_airborne_s", u.max_airborne_s, "must be > 0 s");
+        }
+        if u.max_body_depth_m.is_nan() || u.max_body_depth_m < 0.0 {
+            return bad(
+                "upset.max_body_depth_m",
+                u.max_body_depth_m,
+                "must be >= 0 m",
+            );
         }
         if self.solver_iterations == 0 || self.solver_iterations > 100 {
             return bad(
@@ -358,6 +421,8 @@ pub struct Hexapod {
     ground: Ground,
     feet: Vec<FootContact>,
     foot_results: Vec<crate::contact::ContactResult>,
+    /// When a foot last pressed on the ground, s (the start counts as one).
+    last_foot_contact_s: f64,
     time_s: f64,
     step: u64,
     rng_telemetry: Rng,
@@ -385,6 +450,91 @@ fn a3(v: Vec3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
+/// Refuse a terrain whose contact springs and dampers the step `dt_s` cannot integrate
+/// stably on a leg of `leg_mass_kg` ([`CONTACT_STABILITY_LIMIT`]): the ground's normal
+/// spring and damper, the friction's stick spring and damper, and a layer's viscous drag.
+pub fn check_contact_stability(
+    terrain: &Terrain,
+    dt_s: f64,
+    leg_mass_kg: f64,
+) -> Result<(), SimError> {
+    let (h, m) = (dt_s, leg_mass_kg);
+    let spring = |k: f64| h * h * k / m;
+    let damper = |c: f64| 2.0 * h * c / m;
+    let limit = CONTACT_STABILITY_LIMIT;
+    for (i, (_, surface)) in terrain.patches.iter().enumerate() {
+        let prefix = if terrain.patches.len() > 1 {
+            format!("patches[{i}].")
+        } else {
+            String::new()
+        };
+        let refuse = |field: &str, value: f64, unit, criterion, ratio, max_value| {
+            Err(SimError::UnstableTerrain(Box::new(UnstableContact {
+                terrain: terrain.name.clone(),
+                field: format!("{prefix}{field}"),
+                value,
+                unit,
+                step_ms: dt_s * 1e3,
+                leg_mass_kg: m,
+                criterion,
+                ratio,
+                limit,
+                max_value,
+            })))
+        };
+        let pairs = [
+            ("ground", surface.ground.stiffness, surface.ground.damping),
+            (
+                "friction",
+                surface.friction.stiffness,
+                surface.friction.damping,
+            ),
+        ];
+        for (table, k, c) in pairs {
+            let ratio = spring(k) + damper(c);
+            if ratio <= limit {
+                continue;
+            }
+            const CRITERION: &str = "h²k/m + 2hc/m";
+            // Name the stiffness unless the damper alone is past the bound.
+            if damper(c) < limit {
+                let max_k = (limit - damper(c)) * m / (h * h);
+                return refuse(
+                    &format!("{table}.stiffness"),
+                    k,
+                    "N/m",
+                    CRITERION,
+                    ratio,
+                    max_k,
+                );
+            }
+            let max_c = (limit - spring(k)).max(0.0) * m / (2.0 * h);
+            return refuse(
+                &format!("{table}.damping"),
+                c,
+                "N·s/m",
+                CRITERION,
+                ratio,
+                max_c,
+            );
+        }
+        if let Some(layer) = &surface.layer {
+            let ratio = damper(layer.viscous);
+            if ratio > limit {
+                return refuse(
+                    "layer.viscous",
+                    layer.viscous,
+                    "N·s/m",
+                    "2hc/m",
+                    ratio,
+                    limit * m / (2.0 * h),
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 fn rod_inertia(mass: f64, length: f64, radius: f64) -> (f64, f64) {
     // (about the long axis, about a transverse axis through the centre)
     let long = 0.5 * mass * radius * radius;
@@ -400,6 +550,12 @@ impl Hexapod {
         config: SimConfig,
     ) -> Result<Self, SimError> {
         config.validate()?;
+        let t = &robot.leg_template;
+        check_contact_stability(
+            &terrain,
+            config.dt_s,
+            t.coxa_mass + t.femur_mass + t.tibia_mass + t.foot_mass,
+        )?;
         let servo = ServoModel::new(&robot.servo, config.gear_friction_nm);
         let ground = Ground::new(terrain, config.seed);
         let geometry = robot.leg_geometry();
@@ -657,6 +813,7 @@ impl Hexapod {
             ground,
             feet: vec![FootContact::default(); n_legs],
             foot_results: vec![Default::default(); n_legs],
+            last_foot_contact_s: 0.0,
             time_s: 0.0,
             step: 0,
             rng_telemetry: Rng::new(config.seed, 1),
@@ -870,6 +1027,11 @@ impl Hexapod {
         }
     }
 
+    /// Change the limits past which a step is an error ([`SimConfig::upset`]).
+    pub fn set_upset_limits(&mut self, limits: UpsetLimits) {
+        self.config.upset = limits;
+    }
+
     /// One physics step.
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.config.dt_s;
@@ -946,6 +1108,36 @@ impl Hexapod {
         }
         let up = *body.rotation() * Vector::Z;
         self.stats.min_up_z = self.stats.min_up_z.min(up.z);
+        let limits = self.config.upset;
+        if !up.is_finite() {
+            return Err(SimError::Diverged {
+                time_s: self.time_s,
+            });
+        }
+        let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+        if tilt_deg > limits.max_tilt_deg {
+            return Err(SimError::TippedOver {
+                time_s: self.time_s,
+                tilt_deg,
+                limit_deg: limits.max_tilt_deg,
+            });
+        }
+        let depth_m = self.ground.height(pos.x, pos.y) - pos.z;
+        if depth_m > limits.max_body_depth_m {
+            return Err(SimError::ThroughGround {
+                time_s: self.time_s,
+                depth_m,
+            });
+        }
+        if self.foot_results.iter().any(|r| r.normal_force > 0.0) {
+            self.last_foot_contact_s = self.time_s;
+        } else if self.time_s - self.last_foot_contact_s > limits.max_airborne_s {
+            return Err(SimError::Airborne {
+                time_s: self.time_s,
+                airborne_s: self.time_s - self.last_foot_contact_s,
+                limit_s: limits.max_airborne_s,
+            });
+        }
         self.stats.min_body_z = self.stats.min_body_z.min(pos.z);
         self.stats.duration_s += dt;
         self.stats.charge_as += self.bus_current_a * dt;
