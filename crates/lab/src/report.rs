@@ -381,6 +381,15 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         rows,
     ));
     b.push(Block::Para(format!("A 4 × 4 grid (L_H 20–50 mm, S_L 40–100 % of the {:.1} mm top) of fixed-gait walks, then ±5 mm / ±10 % around the best; {} measured cycles each, after one cycle from standing.", results.optimum.first().map_or(f64::NAN, |o| o.points.iter().map(|p| p.stride_mm).fold(0.0, f64::max)), s.optimum_cycles)));
+    // A gait whose walk failed is not in the search: say which, and why.
+    for o in &results.optimum {
+        for f in &o.failed {
+            b.push(Block::Para(format!(
+                "On {}, the walk at L_H {:.1} mm, S_L {:.1} mm failed and is left out of the search: {}.",
+                o.terrain, f.leg_height_mm, f.stride_mm, f.reason
+            )));
+        }
+    }
 
     // Table 2.
     b.push(Block::Heading(

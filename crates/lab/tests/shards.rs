@@ -1,6 +1,6 @@
 //! A run split into parts (`reproduce --shard K/N`) and joined (`merge`) gives the results of
 //! the whole run, field for field, after a round trip through the parts' JSON files; parts
-//! that do not make one run are refused.
+//! that do not make one run are refused; the report names an optimum's failed gaits.
 
 use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind};
 use terrastride_lab::experiments::CharacteriseSpec;
@@ -59,7 +59,23 @@ fn three_parts_merged_are_the_whole_run() {
         r.wall_s = 0.0;
         serde_json::to_string(&r).unwrap()
     };
-    assert_eq!(without_wall(merged), without_wall(whole));
+    assert_eq!(without_wall(merged), without_wall(whole.clone()));
+
+    // The report of a run names a gait its optimum search left out, and why.
+    let mut with_failure = whole;
+    with_failure.optimum[0]
+        .failed
+        .push(terrastride_lab::experiments::FailedGait {
+            leg_height_mm: 50.0,
+            stride_mm: 78.2,
+            reason: "the robot tipped over".into(),
+        });
+    let (blocks, _) = terrastride_lab::report::build(&with_failure);
+    let md = terrastride_lab::report::to_markdown(&blocks);
+    assert!(
+        md.contains("On concrete, the walk at L_H 50.0 mm, S_L 78.2 mm failed and is left out of the search: the robot tipped over."),
+        "{md}"
+    );
 
     // Parts that do not make one run.
     let missing = merge(parts[..2].to_vec()).unwrap_err();
