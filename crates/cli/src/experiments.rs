@@ -271,6 +271,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     spec.initial_cycles = args.window_cycles;
     spec.adapted_cycles = args.window_cycles;
     let name = terrain.name.clone();
+    let course = terrain.clone();
     let header = LogHeader::new("adapt", &name, args.seed);
     let header = LogHeader {
         spec: Some(spec.clone()),
@@ -303,12 +304,50 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     close_recorder(recorder)?;
     let report = report.map_err(stopped_early)?;
     b.finish_and_clear();
+    check_one_patch(&course, &report)?;
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
     } else {
         print_adapt(&mut out, &name, args.seed, &report)
     })
+}
+
+/// On a course, %c_T is one result only if both windows walked the same patch: an error
+/// that says where each walked otherwise.
+fn check_one_patch(
+    terrain: &terrastride_sim::terrain::Terrain,
+    r: &AdaptReport,
+) -> anyhow::Result<()> {
+    let Some([initial, adapted]) = r.window_x_m else {
+        return Ok(());
+    };
+    let patches = |[lo, hi]: [f64; 2]| (terrain.patch_at(lo), terrain.patch_at(hi));
+    let (a, b) = (patches(initial), patches(adapted));
+    if a.0 == a.1 && b.0 == b.1 && a.0 == b.0 {
+        return Ok(());
+    }
+    let span = |(p, q): (usize, usize)| {
+        if p == q {
+            format!("patch {}", p + 1)
+        } else {
+            format!("patches {}–{}", p + 1, q + 1)
+        }
+    };
+    bail!(
+        "{}: %c_T would compare different ground, so it is not reported: the initial window \
+         walked {} (x {:.2}–{:.2} m) and the adapted window {} (x {:.2}–{:.2} m) of its {} \
+         patches. Adapt on one terrain (change detection and re-adaptation per patch run \
+         only on `reproduce`'s terrain-change course)",
+        terrain.name,
+        span(a),
+        initial[0],
+        initial[1],
+        span(b),
+        adapted[0],
+        adapted[1],
+        terrain.patches.len()
+    )
 }
 
 fn print_adapt(

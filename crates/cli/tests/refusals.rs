@@ -374,3 +374,32 @@ fn shards_and_merges_that_make_no_run_are_refused() {
         "not the results of a reproduce shard",
     );
 }
+
+#[test]
+fn adapt_on_a_course_does_not_report_a_cot_ratio_across_two_grounds() {
+    let course = write(
+        "three-patches.toml",
+        "name = \"three patches\"\n[[patches]]\nstart_x = 0.0\nbuiltin = \"concrete\"\n\
+         [[patches]]\nstart_x = 0.8\nbuiltin = \"grass\"\n[[patches]]\nstart_x = 1.6\nbuiltin = \"mulch\"\n",
+    );
+    for json in [false, true] {
+        let mut args = vec!["adapt", "--terrain-file", course.to_str().unwrap()];
+        if json {
+            args.push("--json");
+        }
+        let o = fails_with(
+            &args,
+            "%c_T would compare different ground, so it is not reported",
+        );
+        assert!(
+            stderr(&o).contains("the adapted window patch 3"),
+            "{}",
+            stderr(&o)
+        );
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            !out.contains("percent_cot") && !out.contains("%c_T"),
+            "{out}"
+        );
+    }
+}

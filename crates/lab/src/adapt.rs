@@ -163,6 +163,11 @@ pub struct AdaptReport {
     pub trajectory: Vec<TrajectoryPoint>,
     /// Torque weights used (inverse initial means), if the objective is torque.
     pub torque_weights: Option<PerCharacteristic<f64>>,
+    /// Where the body was as each window's cycles closed: the smallest and largest world x
+    /// of the initial and of the adapted window, m (`None` without ground truth). On a
+    /// course, the patches these span say whether %c_T compares one terrain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window_x_m: Option<[[f64; 2]; 2]>,
 }
 
 /// Set one numeric field of a Dual EKF configuration by name (for experiments and tuning).
@@ -311,6 +316,10 @@ struct AdaptStages<'s, F: FnMut(f64)> {
     converged: bool,
     events: Vec<(String, u32)>,
     adapted_params: GaitParams,
+    /// The body's world x at the latest ground truth, m.
+    x_m: Option<f64>,
+    /// Body x as each cycle closed: `(cycle, x m)`.
+    x_at_close: Vec<(i64, f64)>,
 }
 
 impl<F: FnMut(f64)> AdaptStages<'_, F> {
@@ -326,6 +335,9 @@ impl<F: FnMut(f64)> AdaptStages<'_, F> {
 
 impl<F: FnMut(f64)> Stages for AdaptStages<'_, F> {
     fn tick(&mut self, tick: &Tick<'_>) -> ControlFlow<()> {
+        if let Some(g) = tick.telemetry.ground_truth.last() {
+            self.x_m = Some(g.body_position_in_world_m[0]);
+        }
         (self.progress)(((tick.now_s - self.start_s) / self.max_s).clamp(0.0, 1.0));
         ControlFlow::Continue(())
     }
@@ -346,6 +358,9 @@ impl<F: FnMut(f64)> Stages for AdaptStages<'_, F> {
         stage: Stage,
     ) -> Result<ControlFlow<()>, LabError> {
         self.trajectory.push(TrajectoryPoint::of(r, stage));
+        if let Some(x) = self.x_m {
+            self.x_at_close.push((r.cycle, x));
+        }
         let n_init = i64::from(self.spec.initial_cycles);
         let n_after = i64::from(self.spec.adapted_cycles);
         let now_s = gait.now_s();
@@ -437,6 +452,8 @@ pub fn run_trial<P: Plant>(
         converged: false,
         events: Vec::new(),
         adapted_params: spec.initial,
+        x_m: None,
+        x_at_close: Vec::new(),
     };
     trial.run(max_s - spec.settle_s, &mut stages)?;
     (stages.progress)(1.0);
@@ -447,6 +464,18 @@ pub fn run_trial<P: Plant>(
     };
     let n_init = i64::from(spec.initial_cycles);
     let n_after = i64::from(spec.adapted_cycles);
+    let x_range = |cycles: std::ops::Range<i64>| {
+        stages
+            .x_at_close
+            .iter()
+            .filter(|(c, _)| cycles.contains(c))
+            .fold(None, |acc: Option<[f64; 2]>, &(_, x)| {
+                Some(acc.map_or([x, x], |[lo, hi]| [lo.min(x), hi.max(x)]))
+            })
+    };
+    let window_x_m = x_range(1..n_init + 1)
+        .zip(x_range(from..from + n_after))
+        .map(|(a, b)| [a, b]);
     Ok(AdaptReport {
         objective: spec.objective,
         initial: WindowReport::new(robot, [1, n_init + 1], &spec.initial, &init),
@@ -465,6 +494,7 @@ pub fn run_trial<P: Plant>(
         filter_events: stages.events,
         trajectory: stages.trajectory,
         torque_weights: stages.torque_weights,
+        window_x_m,
     })
 }
 

@@ -260,6 +260,14 @@ impl Terrain {
         })
     }
 
+    /// Index of the patch at world x (m): the last whose `start_x` is at or before it.
+    pub fn patch_at(&self, x: f64) -> usize {
+        self.patches
+            .iter()
+            .rposition(|(start, _)| x >= *start)
+            .unwrap_or(0)
+    }
+
     /// The surface at world x (m).
     pub fn surface_at(&self, x: f64) -> &Surface {
         let mut s = &self.patches[0].1;
