@@ -83,10 +83,10 @@ enum Command {
     #[cfg(unix)]
     Emulate(emulate::EmulateArgs),
     /// Replay a log: an MCAP log of `adapt --record`, `characterise --record` or `run --record` through the
-    /// pipeline, checked bit for bit; or a robot's own CSV log (with a robot map): per-cycle slippage, sinkage and
+    /// pipeline, checked bit for bit; or a robot's own CSV log or ROS 2 bag (with a robot map): per-cycle slippage, sinkage and
     /// resistance per leg and robot, cycle periods, gait-phase plots.
     Replay(replay::ReplayArgs),
-    /// Compare runs: is this ground different? Replays each log (CSV with a robot map, or
+    /// Compare runs: is this ground different? Replays each log (CSV or ROS 2 bag with a robot map, or
     /// terrastride's MCAP), summarises slippage, sinkage and resistance over the run, and
     /// tests every pair (Welch's t-test per characteristic) with a distance matrix (text,
     /// JSON, a heat map with --out). --halves compares each run's two halves too.
