@@ -29,6 +29,11 @@ pub struct CompareArgs {
     /// bag's only one, read where the map carries a `speed` signal).
     #[arg(long, value_name = "TOPIC")]
     pub odom_topic: Option<String>,
+    /// Compare the characteristics per metre walked instead of per cycle: for runs walked at
+    /// different speeds. Needs the body's speed in every log (a map `speed` signal, or a ROS 2
+    /// bag's odometry).
+    #[arg(long)]
+    pub per_metre: bool,
     /// Also compare the first and the second half of each run (by cycles): a run whose halves
     /// are as far apart as two runs are is not one ground.
     #[arg(long)]
@@ -49,15 +54,19 @@ pub struct CompareArgs {
 /// One run's characteristics, cycle by cycle, and its summary.
 struct Run {
     name: String,
-    cycles: Vec<terrastride_core::binner::CycleCharacteristics>,
+    /// Each cycle's characteristics and, with the body's speed, the metres it walked.
+    cycles: Vec<(terrastride_core::binner::CycleCharacteristics, Option<f64>)>,
     legs: Vec<String>,
 }
 
 impl Run {
     fn summary(&self, range: std::ops::Range<usize>) -> RunSummary {
         let mut acc = RunAccumulator::for_legs(self.legs.clone());
-        for c in &self.cycles[range] {
+        for (c, walked) in &self.cycles[range] {
             acc.push(c);
+            if let Some(d) = walked {
+                acc.push_walked(c, *d);
+            }
         }
         acc.finish()
     }
@@ -83,7 +92,7 @@ fn read_run(file: &Path, map: Option<&str>, topics: BagTopics) -> anyhow::Result
             let mut cycles = Vec::new();
             let keep = |c: terrastride_logs::replay::ReplayCycle| {
                 if c.reference.is_some() {
-                    cycles.push(c.characteristics);
+                    cycles.push((c.characteristics, c.distance_m));
                 }
             };
             let (summary, _) = if is_bag {
@@ -116,7 +125,7 @@ fn read_run(file: &Path, map: Option<&str>, topics: BagTopics) -> anyhow::Result
             let cycles: Vec<_> = log
                 .cycles
                 .into_iter()
-                .map(|(_, c)| c.characteristics)
+                .map(|(_, c)| (c.characteristics, None))
                 .collect();
             if cycles.is_empty() {
                 bail!("{name}: the log holds no cycle records");
@@ -177,8 +186,20 @@ fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     if runs.len() < 2 {
         bail!("compare needs two runs or more (or one with --halves)");
     }
+    if args.per_metre {
+        for (name, s) in &mut runs {
+            *s = s.per_metre_walked().with_context(|| {
+                format!(
+                    "{name}: --per-metre needs the body's speed: a map `speed` signal (a joint with no leg, \
+                     speed = {{ unit = \"m/s\" }}), or a ROS 2 bag's nav_msgs/msg/Odometry; terrastride's own \
+                     MCAP logs have none"
+                )
+            })?;
+        }
+    }
     let cmp = compare(&runs, args.alpha);
     let doc = serde_json::json!({
+        "basis": if args.per_metre { "per_metre_walked" } else { "per_cycle" },
         "runs": runs.iter().map(|(name, s)| serde_json::json!({ "name": name, "summary": s })).collect::<Vec<_>>(),
         "comparison": cmp,
     });
@@ -188,7 +209,7 @@ fn run_inner(args: &CompareArgs) -> anyhow::Result<()> {
     let printed = if args.json {
         writeln!(out, "{doc}")
     } else {
-        write_text(&mut out, &runs, &cmp)
+        write_text(&mut out, &runs, &cmp, args.per_metre)
     };
     match printed {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
@@ -245,10 +266,13 @@ fn write_text(
     out: &mut impl Write,
     runs: &[(String, RunSummary)],
     cmp: &Comparison,
+    per_metre: bool,
 ) -> std::io::Result<()> {
+    let per = if per_metre { "/m" } else { "" };
     writeln!(
         out,
-        "runs (robot level, mean over cycles [95 % interval]): slippage (1/(N·m)), sinkage (N·m), resistance (N·m)"
+        "runs (robot level{}, mean over cycles [95 % interval]): slippage (1/(N·m){per}), sinkage (N·m{per}), resistance (N·m{per})",
+        if per_metre { ", per metre walked" } else { "" }
     )?;
     for (i, (name, s)) in runs.iter().enumerate() {
         writeln!(
@@ -297,7 +321,7 @@ fn write_text(
                     "N·m"
                 };
                 format!(
-                    "{} {:+.4} {unit}, p = {:.2e}",
+                    "{} {:+.4} {unit}{per}, p = {:.2e}",
                     d.characteristic.name(),
                     d.difference,
                     d.p_value

@@ -149,3 +149,76 @@ fn compare_errors_say_what_is_wrong_and_json_stays_valid() {
     ]);
     assert!(!o.status.success());
 }
+
+#[test]
+fn per_metre_compares_runs_walked_at_different_speeds_by_their_loads_per_metre() {
+    use terrastride_logs::map::QUADRUPED_MAP_TOML;
+    use terrastride_logs::synth::with_body_speed_toml;
+    let dir = tmp("per-metre");
+    let walk = |name: &str, seed: u64, speed_mps: f64| {
+        let cfg = SynthConfig {
+            duration_s: 30.0,
+            load_noise_nm: 0.3,
+            seed,
+            speed_mps: Some(speed_mps),
+            ..SynthConfig::default()
+        };
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut s).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, s).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    // The same ground walked at 0.3 and at 0.6 m/s: the same loads a cycle, half a metre's
+    // worth per metre at the faster speed.
+    let (slow, fast) = (walk("slow.csv", 1, 0.3), walk("fast.csv", 2, 0.6));
+    let map = dir.join("map.toml");
+    std::fs::write(&map, with_body_speed_toml(QUADRUPED_MAP_TOML)).unwrap();
+    let map = map.to_str().unwrap();
+    let verdict = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["compare", &slow, &fast, "--map", map, "--json"];
+        args.extend_from_slice(extra);
+        let o = terrastride(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let per_cycle = verdict(&[]);
+    assert_eq!(per_cycle["basis"], "per_cycle");
+    assert_eq!(
+        per_cycle["comparison"]["pairs"][0]["differ"], false,
+        "{per_cycle}"
+    );
+    let per_metre = verdict(&["--per-metre"]);
+    assert_eq!(per_metre["basis"], "per_metre_walked");
+    assert_eq!(
+        per_metre["comparison"]["pairs"][0]["differ"], true,
+        "{per_metre}"
+    );
+    // Resistance per metre: each run's resistance a cycle over its 0.3 m or 0.6 m a cycle.
+    let res = |doc: &serde_json::Value, i: usize| {
+        doc["runs"][i]["summary"]["robot"]["resistance"]["mean"]
+            .as_f64()
+            .unwrap()
+    };
+    for (i, metres) in [(0, 0.3), (1, 0.6)] {
+        let expected = res(&per_cycle, i) / metres;
+        assert!(
+            (res(&per_metre, i) - expected).abs() < 0.02 * expected,
+            "run {i}: {} per metre, {expected} from the per-cycle mean",
+            res(&per_metre, i)
+        );
+    }
+    // A log without the speed cannot be compared per metre.
+    let plain = run_csv(&dir, "plain.csv", SynthLoads::default(), 3);
+    let o = terrastride(&[
+        "compare",
+        &slow,
+        &plain,
+        "--map",
+        "builtin:quadruped",
+        "--per-metre",
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--per-metre needs the body's speed"), "{e}");
+}

@@ -141,6 +141,9 @@ pub struct Walked {
     pub mean_stride_m: f64,
     /// The robot's characteristics per metre walked (every leg, as [`RunSummary::robot`]).
     pub per_metre: PerCharacteristic<Option<RunStat>>,
+    /// Their cycle values, kept for [`compare`] as [`RunSummary::robot_values`] are.
+    #[serde(skip)]
+    pub per_metre_values: PerCharacteristic<Vec<f64>>,
 }
 
 /// `∫ v dt` over `[start_s, end_s]` of speed samples `(t, v)` in time order: linear between
@@ -184,6 +187,23 @@ pub fn distance_walked_m<'a>(
 /// A cycle that walked less than this is standing: no value per metre walked, m.
 pub const MIN_WALKED_M: f64 = 1e-3;
 
+impl RunSummary {
+    /// The run on its characteristics per metre walked, to [`compare`] runs walked at
+    /// different speeds: `robot` and `robot_values` per metre, the per-leg values left out;
+    /// `None` without the body's speed.
+    pub fn per_metre_walked(&self) -> Option<RunSummary> {
+        let w = self.walked.as_ref()?;
+        Some(RunSummary {
+            cycles: w.cycles - w.standing_cycles,
+            robot: w.per_metre,
+            robot_partial_cycles: self.robot_partial_cycles,
+            legs: Vec::new(),
+            walked: None,
+            robot_values: w.per_metre_values.clone(),
+        })
+    }
+}
+
 /// Robot-level cycle values kept per characteristic for comparisons (a day at 1 Hz).
 pub const KEPT_VALUES: usize = 1 << 17;
 
@@ -199,6 +219,7 @@ pub struct RunAccumulator {
     standing_cycles: u64,
     distance_m: f64,
     per_metre: PerCharacteristic<RunningStats>,
+    per_metre_values: PerCharacteristic<Vec<f64>>,
 }
 
 impl RunAccumulator {
@@ -221,6 +242,7 @@ impl RunAccumulator {
             standing_cycles: 0,
             distance_m: 0.0,
             per_metre: PerCharacteristic::default(),
+            per_metre_values: PerCharacteristic::default(),
         }
     }
 
@@ -264,7 +286,12 @@ impl RunAccumulator {
             if let Some(e) = k.robot.get(ch)
                 && usize::from(e.legs) == self.legs.len()
             {
-                self.per_metre.get_mut(ch).push(e.value / distance_m);
+                let v = e.value / distance_m;
+                self.per_metre.get_mut(ch).push(v);
+                let kept = self.per_metre_values.get_mut(ch);
+                if kept.len() < KEPT_VALUES {
+                    kept.push(v);
+                }
             }
         }
     }
@@ -292,6 +319,7 @@ impl RunAccumulator {
                 per_metre: PerCharacteristic::from_fn(|ch| {
                     RunStat::from_stats(self.per_metre.get(ch))
                 }),
+                per_metre_values: self.per_metre_values.clone(),
             }),
             robot_values: self.values.clone(),
         }
