@@ -15,14 +15,30 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// A 30 s synthetic run on ground `loads`, written to `dir/name`; its path.
 fn run_csv(dir: &Path, name: &str, loads: SynthLoads, seed: u64) -> String {
-    let cfg = SynthConfig {
+    write_log(
+        dir,
+        name,
+        SynthConfig {
+            loads,
+            ..noisy(seed)
+        },
+    )
+}
+
+/// 30 s of the synthetic quadruped with 0.3 N·m of load noise.
+fn noisy(seed: u64) -> SynthConfig {
+    SynthConfig {
         duration_s: 30.0,
         load_noise_nm: 0.3,
-        loads,
         seed,
         ..SynthConfig::default()
-    };
+    }
+}
+
+/// The log of `cfg`, written to `dir/name`; its path.
+fn write_log(dir: &Path, name: &str, cfg: SynthConfig) -> String {
     let mut s = String::new();
     std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut s).unwrap();
     let p = dir.join(name);
@@ -157,17 +173,10 @@ fn per_metre_compares_runs_walked_at_different_speeds_by_their_loads_per_metre()
     let dir = tmp("per-metre");
     let walk = |name: &str, seed: u64, speed_mps: f64| {
         let cfg = SynthConfig {
-            duration_s: 30.0,
-            load_noise_nm: 0.3,
-            seed,
             speed_mps: Some(speed_mps),
-            ..SynthConfig::default()
+            ..noisy(seed)
         };
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut SynthLog::new(cfg), &mut s).unwrap();
-        let p = dir.join(name);
-        std::fs::write(&p, s).unwrap();
-        p.to_str().unwrap().to_string()
+        write_log(&dir, name, cfg)
     };
     // The same ground walked at 0.3 and at 0.6 m/s: the same loads a cycle, half a metre's
     // worth per metre at the faster speed.

@@ -459,11 +459,15 @@ impl RobotDescription {
         }
     }
 
+    /// Mass of one leg in kg: its coxa, femur and tibia links and its foot.
+    pub fn leg_mass(&self) -> f64 {
+        let t = &self.leg_template;
+        t.coxa_mass + t.femur_mass + t.tibia_mass + t.foot_mass
+    }
+
     /// Total mass in kg (body plus all leg links and feet).
     pub fn total_mass(&self) -> f64 {
-        let t = &self.leg_template;
-        self.body.mass
-            + self.legs.len() as f64 * (t.coxa_mass + t.femur_mass + t.tibia_mass + t.foot_mass)
+        self.body.mass + self.legs.len() as f64 * self.leg_mass()
     }
 
     /// Neutral foot position of leg `leg` in the body frame, m.

@@ -282,14 +282,15 @@ pub fn measure_gait_observed(
     let robot = RobotDescription::phantomx();
     let mut plant = hexapod(terrain.clone(), seed)?;
     walk_fixed(&mut plant, &robot, walk, observer).map_err(|e| match e {
-        // The terrain refused before any walking: not this gait's failure.
-        LabError::Sim(_) => e,
-        e => LabError::GaitWalk {
+        // The plant stopped the walk (tipped over, lost its feet, diverged): this gait's
+        // failure. Any other error is not the gait's, and stays as it is.
+        e @ LabError::Plant(_) => LabError::GaitWalk {
             leg_height_mm: walk.params.leg_height_m * 1e3,
             stride_mm: walk.params.stride_m * 1e3,
             frequency_hz: walk.params.frequency_hz,
             source: Box::new(e),
         },
+        e => e,
     })
 }
 

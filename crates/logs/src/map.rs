@@ -730,7 +730,7 @@ impl RobotMap {
             if joint_index.insert(j.name.clone(), i).is_some() {
                 return Err(bad("joints", format!("joint {:?} given twice", j.name)));
             }
-            let mut signals: [Option<SignalMap>; Signal::COUNT] = [None, None, None, None, None];
+            let mut signals: [Option<SignalMap>; Signal::COUNT] = Default::default();
             for (sig, spec) in [
                 (Signal::Load, &j.load),
                 (Signal::Position, &j.position),

@@ -732,11 +732,11 @@ pub(crate) fn step_time(
             counters.gaps += 1;
         }
         counters.longest_gap_s = counters.longest_gap_s.max(dt);
-    } else {
-        counters.first_time_s = Some(t);
     }
     *last = Some(t);
-    counters.last_time_s = Some(t);
+    // A bag's topics each keep their own clock (`last`): the log's span is over all of them.
+    counters.first_time_s = Some(counters.first_time_s.map_or(t, |f| f.min(t)));
+    counters.last_time_s = Some(counters.last_time_s.map_or(t, |l| l.max(t)));
     Ok(true)
 }
 

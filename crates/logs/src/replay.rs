@@ -123,8 +123,9 @@ pub struct ReplaySummary {
     pub run: RunSummary,
     /// Every loaded joint's load shape per section over the run (signed mean, RMS, peak).
     pub shapes: Vec<JointShape>,
-    /// Plot, stance and load-shape samples evicted before their cycle closed (a cycle
-    /// longer than the ring holds: raise `replay.ring_capacity`); they are in no profile.
+    /// Plot, stance, load-shape and speed samples evicted before their cycle closed (a cycle
+    /// longer than the ring holds: raise `replay.ring_capacity`); they are in no profile and
+    /// no distance.
     pub held_evicted: u64,
     /// Per leg (map order): the sections the characteristics were binned with.
     pub sections: Vec<NamedSections>,

@@ -488,9 +488,19 @@ pub struct BagLog {
 enum Channel {
     Skipped,
     JointState,
-    Odometry,
+    /// The body's speed, into the map's speed joint.
+    Odometry(usize),
     /// A foot's force sensor: the contact signal of this joint.
     Wrench(usize),
+}
+
+/// A message's time, ns: its `header.stamp`, or its log time where the stamp is zero.
+fn stamp_or_log_time(stamp_ns: i64, log_time_ns: u64) -> i64 {
+    if stamp_ns != 0 {
+        stamp_ns
+    } else {
+        i64::try_from(log_time_ns).unwrap_or(i64::MAX)
+    }
 }
 
 /// Each topic keeps its own time, as a second logger's would.
@@ -783,12 +793,10 @@ impl BagLog {
                         Channel::Wrench(joint)
                     } else if cdr && is_js && self.choose(&c.topic)? {
                         Channel::JointState
-                    } else if cdr
-                        && is_odom
-                        && self.speed_joint.is_some()
+                    } else if let Some(joint) = self.speed_joint.filter(|_| cdr && is_odom)
                         && self.choose_odometry(&c.topic)?
                     {
-                        Channel::Odometry
+                        Channel::Odometry(joint)
                     } else {
                         Channel::Skipped
                     };
@@ -803,8 +811,8 @@ impl BagLog {
                     };
                     match read {
                         Channel::Skipped => continue,
-                        Channel::Odometry => {
-                            if self.odometry(header.log_time, &data, out)? {
+                        Channel::Odometry(joint) => {
+                            if self.odometry(joint, header.log_time, &data, out)? {
                                 return Ok(true);
                             }
                             continue;
@@ -827,11 +835,7 @@ impl BagLog {
                         kind: JOINT_STATE_TYPE,
                         source,
                     })?;
-                    let stamp_ns = if msg.stamp_ns != 0 {
-                        msg.stamp_ns
-                    } else {
-                        i64::try_from(header.log_time).unwrap_or(i64::MAX)
-                    };
+                    let stamp_ns = stamp_or_log_time(msg.stamp_ns, header.log_time);
                     if self.message(index, stamp_ns, &msg, out)? {
                         return Ok(true);
                     }
@@ -864,6 +868,7 @@ impl BagLog {
     /// One Odometry message into the speed reading; `Ok(false)` if it gave none.
     fn odometry(
         &mut self,
+        joint: usize,
         log_time_ns: u64,
         data: &[u8],
         out: &mut Vec<Reading>,
@@ -877,14 +882,7 @@ impl BagLog {
             kind: ODOMETRY_TYPE,
             source,
         })?;
-        let Some(joint) = self.speed_joint else {
-            return Ok(false);
-        };
-        let stamp_ns = if msg.stamp_ns != 0 {
-            msg.stamp_ns
-        } else {
-            i64::try_from(log_time_ns).unwrap_or(i64::MAX)
-        };
+        let stamp_ns = stamp_or_log_time(msg.stamp_ns, log_time_ns);
         self.side_reading(
             joint,
             Signal::Speed,
@@ -937,11 +935,7 @@ impl BagLog {
             kind: WRENCH_TYPE,
             source,
         })?;
-        let stamp_ns = if msg.stamp_ns != 0 {
-            msg.stamp_ns
-        } else {
-            i64::try_from(log_time_ns).unwrap_or(i64::MAX)
-        };
+        let stamp_ns = stamp_or_log_time(msg.stamp_ns, log_time_ns);
         let [fx, fy, fz] = msg.force_n;
         let raw = (fx * fx + fy * fy + fz * fz).sqrt();
         self.side_reading(joint, Signal::Contact, index, stamp_ns, raw, out)

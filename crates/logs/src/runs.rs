@@ -207,19 +207,39 @@ impl RunSummary {
 /// Robot-level cycle values kept per characteristic for comparisons (a day at 1 Hz).
 pub const KEPT_VALUES: usize = 1 << 17;
 
+/// Robot-level values of a run, per characteristic: their running statistics, and the first
+/// [`KEPT_VALUES`] of them for [`compare`].
+#[derive(Default)]
+struct RobotSeries {
+    stats: PerCharacteristic<RunningStats>,
+    kept: PerCharacteristic<Vec<f64>>,
+}
+
+impl RobotSeries {
+    fn push(&mut self, ch: Characteristic, value: f64) {
+        self.stats.get_mut(ch).push(value);
+        let kept = self.kept.get_mut(ch);
+        if kept.len() < KEPT_VALUES {
+            kept.push(value);
+        }
+    }
+
+    fn run_stats(&self) -> PerCharacteristic<Option<RunStat>> {
+        PerCharacteristic::from_fn(|ch| RunStat::from_stats(self.stats.get(ch)))
+    }
+}
+
 /// Builds a [`RunSummary`] from a replay's cycles as they close.
 pub struct RunAccumulator {
     legs: Vec<String>,
     cycles: u64,
-    robot: PerCharacteristic<RunningStats>,
+    robot: RobotSeries,
     partial: PerCharacteristic<u64>,
     per_leg: Vec<PerCharacteristic<RunningStats>>,
-    values: PerCharacteristic<Vec<f64>>,
     walked_cycles: u64,
     standing_cycles: u64,
     distance_m: f64,
-    per_metre: PerCharacteristic<RunningStats>,
-    per_metre_values: PerCharacteristic<Vec<f64>>,
+    per_metre: RobotSeries,
 }
 
 impl RunAccumulator {
@@ -234,15 +254,13 @@ impl RunAccumulator {
         Self {
             legs,
             cycles: 0,
-            robot: PerCharacteristic::default(),
+            robot: RobotSeries::default(),
             partial: PerCharacteristic::default(),
             per_leg: vec![PerCharacteristic::default(); n],
-            values: PerCharacteristic::default(),
             walked_cycles: 0,
             standing_cycles: 0,
             distance_m: 0.0,
-            per_metre: PerCharacteristic::default(),
-            per_metre_values: PerCharacteristic::default(),
+            per_metre: RobotSeries::default(),
         }
     }
 
@@ -253,11 +271,7 @@ impl RunAccumulator {
         for ch in Characteristic::ALL {
             if let Some(e) = k.robot.get(ch) {
                 if usize::from(e.legs) == self.legs.len() {
-                    self.robot.get_mut(ch).push(e.value);
-                    let v = self.values.get_mut(ch);
-                    if v.len() < KEPT_VALUES {
-                        v.push(e.value);
-                    }
+                    self.robot.push(ch, e.value);
                 } else {
                     *self.partial.get_mut(ch) += 1;
                 }
@@ -286,12 +300,7 @@ impl RunAccumulator {
             if let Some(e) = k.robot.get(ch)
                 && usize::from(e.legs) == self.legs.len()
             {
-                let v = e.value / distance_m;
-                self.per_metre.get_mut(ch).push(v);
-                let kept = self.per_metre_values.get_mut(ch);
-                if kept.len() < KEPT_VALUES {
-                    kept.push(v);
-                }
+                self.per_metre.push(ch, e.value / distance_m);
             }
         }
     }
@@ -300,7 +309,7 @@ impl RunAccumulator {
     pub fn finish(&self) -> RunSummary {
         RunSummary {
             cycles: self.cycles,
-            robot: PerCharacteristic::from_fn(|ch| RunStat::from_stats(self.robot.get(ch))),
+            robot: self.robot.run_stats(),
             robot_partial_cycles: self.partial,
             legs: self
                 .legs
@@ -316,12 +325,10 @@ impl RunAccumulator {
                 standing_cycles: self.standing_cycles,
                 distance_m: self.distance_m,
                 mean_stride_m: self.distance_m / self.walked_cycles as f64,
-                per_metre: PerCharacteristic::from_fn(|ch| {
-                    RunStat::from_stats(self.per_metre.get(ch))
-                }),
-                per_metre_values: self.per_metre_values.clone(),
+                per_metre: self.per_metre.run_stats(),
+                per_metre_values: self.per_metre.kept.clone(),
             }),
-            robot_values: self.values.clone(),
+            robot_values: self.robot.kept.clone(),
         }
     }
 }

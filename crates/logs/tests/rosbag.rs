@@ -148,6 +148,15 @@ fn a_bag_with_odometry_and_foot_forces_gives_what_the_csv_of_the_same_samples_gi
     assert_eq!(from_bag, from_csv);
     assert_eq!(bag_summary.run, csv_summary.run);
     assert_eq!(bag_summary.stance, csv_summary.stance);
+    // The log's span is over every topic read, each on its own clock, as the CSV's rows.
+    assert_eq!(
+        bag_summary.reader.first_time_s,
+        csv_summary.reader.first_time_s
+    );
+    assert_eq!(
+        bag_summary.reader.last_time_s,
+        csv_summary.reader.last_time_s
+    );
     // The writer's speed, 0.25 m/s surging twice a 0.5 s cycle: 0.125 m a cycle.
     let walked = from_bag.iter().filter(|c| c.distance_m.is_some()).count();
     assert!(walked >= 18, "{walked} cycles with a distance");

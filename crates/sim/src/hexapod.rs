@@ -550,12 +550,7 @@ impl Hexapod {
         config: SimConfig,
     ) -> Result<Self, SimError> {
         config.validate()?;
-        let t = &robot.leg_template;
-        check_contact_stability(
-            &terrain,
-            config.dt_s,
-            t.coxa_mass + t.femur_mass + t.tibia_mass + t.foot_mass,
-        )?;
+        check_contact_stability(&terrain, config.dt_s, robot.leg_mass())?;
         let servo = ServoModel::new(&robot.servo, config.gear_friction_nm);
         let ground = Ground::new(terrain, config.seed);
         let geometry = robot.leg_geometry();

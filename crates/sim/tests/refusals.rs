@@ -15,8 +15,7 @@ const CONCRETE: &str = include_str!("../src/terrains/concrete.toml");
 const STIFFNESS_LINE: &str = "stiffness = 3.0e4      # N/m, rubber tip on a hard surface";
 
 fn leg_mass_kg() -> f64 {
-    let t = RobotDescription::phantomx().leg_template;
-    t.coxa_mass + t.femur_mass + t.tibia_mass + t.foot_mass
+    RobotDescription::phantomx().leg_mass()
 }
 
 fn concrete_with(from: &str, to: &str) -> Terrain {
