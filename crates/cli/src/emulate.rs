@@ -53,6 +53,8 @@ pub struct EmulateArgs {
     /// Seed of the terrain relief and of the checksum corruption.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
+    #[command(flatten)]
+    pub engine: crate::experiments::EngineArgs,
     /// Run this long (wall clock), then print the summary and exit. Without it the emulator
     /// runs until Ctrl-C, then prints the summary.
     #[arg(long, value_name = "S")]
@@ -141,7 +143,7 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
     }
     let terrain = args.terrain.load()?;
     let terrain_name = terrain.name.clone();
-    let hexapod = terrastride_lab::sim::hexapod(terrain, args.seed)?;
+    let hexapod = terrastride_lab::sim::hexapod(terrain, args.engine.simulator(args.seed)?)?;
     let mut ids: Vec<u8> = hexapod
         .robot()
         .servo_map()

@@ -16,6 +16,7 @@ use terrastride_lab::experiments::{
 use terrastride_lab::record::{
     DEFAULT_LIVE_PORT, LiveOptions, LogHeader, Outputs, Recorder, Replayed,
 };
+use terrastride_lab::sim::{Engine, Simulator};
 use terrastride_sim::terrain::Terrain;
 
 use crate::signals::{StopOnSignal, StopSignals, stopped_early};
@@ -35,6 +36,47 @@ impl From<ObjectiveArg> for ObjectiveKind {
             ObjectiveArg::Torque => ObjectiveKind::Torque,
             ObjectiveArg::Cot => ObjectiveKind::Cot,
         }
+    }
+}
+
+/// The physics engine of the simulator, on the command line.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EngineArg {
+    /// rapier3d: always built, the default.
+    #[default]
+    Rapier,
+    /// MuJoCo: a build with the `mujoco` feature (README, "A second physics engine").
+    Mujoco,
+}
+
+/// Which physics engine simulates the robot.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct EngineArgs {
+    /// Physics engine of the articulated body; the servos, the electrical model and the
+    /// foot–terrain law are the same on both.
+    #[arg(long, value_enum, value_name = "ENGINE", default_value_t = EngineArg::Rapier)]
+    pub engine: EngineArg,
+}
+
+impl EngineArgs {
+    /// The engine, or an error before any work when this build does not carry it.
+    pub fn engine(&self) -> anyhow::Result<Engine> {
+        let engine = match self.engine {
+            EngineArg::Rapier => Engine::Rapier,
+            EngineArg::Mujoco => Engine::Mujoco,
+        };
+        if !engine.is_available() {
+            bail!(
+                "--engine {engine}: this build has no MuJoCo; build with `--features mujoco` \
+                 after `scripts/mujoco.sh` (README, \"A second physics engine\")"
+            );
+        }
+        Ok(engine)
+    }
+
+    /// The simulator of this engine with `seed`.
+    pub fn simulator(&self, seed: u64) -> anyhow::Result<Simulator> {
+        Ok(Simulator::new(self.engine()?, seed))
     }
 }
 
@@ -148,13 +190,22 @@ pub(crate) fn print_or_pipe(r: std::io::Result<()>) -> anyhow::Result<()> {
     }
 }
 
-fn bar(len: u64, template: &str) -> indicatif::ProgressBar {
+pub(crate) fn bar(len: u64, template: &str) -> indicatif::ProgressBar {
     let b = indicatif::ProgressBar::new(len);
     b.set_style(
         indicatif::ProgressStyle::with_template(template)
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     b
+}
+
+/// A lab progress callback (`done` of `total`) that moves `b`; the total can grow as a job
+/// plan learns its size.
+pub(crate) fn follow(b: &indicatif::ProgressBar) -> impl Fn(usize, usize) + Sync + '_ {
+    move |done, total| {
+        b.set_length(total as u64);
+        b.set_position(done as u64);
+    }
 }
 
 /// `p` inside `robot`'s gait bounds, or an error that names the parameter, its value and the
@@ -246,6 +297,8 @@ pub struct AdaptArgs {
     /// Seed of every random element.
     #[arg(long, value_name = "N", default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Print the full report (with the per-cycle trajectory) as JSON.
     #[arg(long)]
     json: bool,
@@ -255,6 +308,7 @@ pub struct AdaptArgs {
 
 /// Run `adapt`.
 pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
+    let sim = args.engine.simulator(args.seed)?;
     let terrain = args.terrain.load()?;
     let mut spec = AdaptSpec::new(args.objective.into());
     spec.initial = GaitParams {
@@ -275,6 +329,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     let header = LogHeader::new("adapt", &name, args.seed);
     let header = LogHeader {
         spec: Some(spec.clone()),
+        engine: Some(sim.engine),
         ..header
     };
     let mut recorder = args.streams.open(&header, &RobotDescription::phantomx())?;
@@ -290,11 +345,11 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
                 inner: r,
                 signals: StopSignals::install()?,
             };
-            terrastride_lab::sim::adapt_observed(terrain, args.seed, &spec, &mut observer, progress)
+            terrastride_lab::sim::adapt_observed(terrain, sim, &spec, &mut observer, progress)
         }
         None => terrastride_lab::sim::adapt_observed(
             terrain,
-            args.seed,
+            sim,
             &spec,
             &mut terrastride_lab::trial::NoObserver,
             progress,
@@ -309,7 +364,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
     } else {
-        print_adapt(&mut out, &name, args.seed, &report)
+        print_adapt(&mut out, &name, sim, &report)
     })
 }
 
@@ -353,13 +408,15 @@ fn check_one_patch(
 fn print_adapt(
     out: &mut impl Write,
     terrain: &str,
-    seed: u64,
+    sim: Simulator,
     r: &AdaptReport,
 ) -> std::io::Result<()> {
     writeln!(
         out,
-        "adapt on {terrain}, objective {}, seed {seed}",
-        r.objective.name()
+        "adapt on {terrain}, objective {}, seed {}, engine {}",
+        r.objective.name(),
+        sim.seed,
+        sim.engine
     )?;
     writeln!(
         out,
@@ -477,6 +534,8 @@ pub struct CharacteriseArgs {
     /// Seed.
     #[arg(long, value_name = "N", default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -489,6 +548,7 @@ pub struct CharacteriseArgs {
 
 /// Run `characterise`.
 pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
+    let sim = args.engine.simulator(args.seed)?;
     let terrain = args.terrain.load()?;
     let spec = CharacteriseSpec {
         leg_heights_mm: parse_list(&args.leg_heights, "--leg-heights")?,
@@ -512,6 +572,7 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
     let header = LogHeader {
         sweep: Some(spec.clone()),
         terrain_class: Some(terrastride_lab::experiments::TerrainClass::of(&terrain)),
+        engine: Some(sim.engine),
         ..LogHeader::new("characterise", &terrain.name, args.seed)
     };
     let report = match args.streams.open(&header, &RobotDescription::phantomx())? {
@@ -520,25 +581,29 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
                 inner: &mut recorder,
                 signals: StopSignals::install()?,
             };
-            let r = characterise_observed(&terrain, args.seed, &spec, &mut observer, &|| b.inc(1));
+            let r = characterise_observed(&terrain, sim, &spec, &mut observer, &|| b.inc(1));
             close_recorder(Some(recorder))?;
             r.map_err(stopped_early)?
         }
-        None => characterise_on_terrain(&terrain, args.seed, &spec, &|| b.inc(1))?,
+        None => characterise_on_terrain(&terrain, sim, &spec, &|| b.inc(1))?,
     };
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
     } else {
-        print_characterise(&mut out, &report)
+        print_characterise(&mut out, &report, sim.engine)
     })
 }
 
-fn print_characterise(out: &mut impl Write, r: &CharacteriseReport) -> std::io::Result<()> {
+fn print_characterise(
+    out: &mut impl Write,
+    r: &CharacteriseReport,
+    engine: Engine,
+) -> std::io::Result<()> {
     writeln!(
         out,
-        "characterise {} ({} terrain), seed {}, {} cycles per trial",
+        "characterise {} ({} terrain), seed {}, engine {engine}, {} cycles per trial",
         r.terrain,
         r.class.name(),
         r.seed,
@@ -613,6 +678,8 @@ pub struct OptimumArgs {
     /// Seed.
     #[arg(long, value_name = "N", default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -620,15 +687,13 @@ pub struct OptimumArgs {
 
 /// Run `optimum`.
 pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
+    let sim = args.engine.simulator(args.seed)?;
     let terrain = args.terrain.load()?;
     if args.cycles < 2 || args.cycles > 600 {
         bail!("--cycles must be in 2..=600, got {}", args.cycles);
     }
     let b = bar(20, "searching {bar:40} {pos}/{len} gaits, eta {eta}");
-    let report = optimum_on_terrain(&terrain, args.seed, args.cycles, 1.0, &|done, total| {
-        b.set_length(total as u64);
-        b.set_position(done as u64);
-    })?;
+    let report = optimum_on_terrain(&terrain, sim, args.cycles, 1.0, &follow(&b))?;
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();
     print_or_pipe(if args.json {
@@ -637,8 +702,8 @@ pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
         (|| {
             writeln!(
                 out,
-                "optimum on {}, seed {}, {} cycles per gait",
-                report.terrain, report.seed, args.cycles
+                "optimum on {}, seed {}, engine {}, {} cycles per gait",
+                report.terrain, report.seed, sim.engine, args.cycles
             )?;
             writeln!(
                 out,
@@ -701,6 +766,8 @@ pub struct ReproduceArgs {
     /// report. For a cluster: one array task per part (see docs/cluster.md).
     #[arg(long, value_name = "K/N")]
     shard: Option<String>,
+    #[command(flatten)]
+    engine: EngineArgs,
 }
 
 /// `merge`: the parts of a split `reproduce` run into its report.
@@ -772,12 +839,14 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
     }
     let spec = terrastride_lab::reproduce::ReproduceSpec {
         seeds: (1..=args.seeds).collect(),
+        engine: args.engine.engine()?,
         ..Default::default()
     };
     eprintln!(
-        "reproduce: {} terrains, seeds 1–{}, both objectives, on {} threads; writing {}",
+        "reproduce: {} terrains, seeds 1–{}, both objectives, engine {}, on {} threads; writing {}",
         spec.terrains.len(),
         args.seeds,
+        spec.engine,
         rayon::current_num_threads(),
         args.out.display()
     );
@@ -959,7 +1028,7 @@ fn print_replay(out: &mut impl Write, file: &std::path::Path, r: &Replayed) -> s
                 writeln!(out, "first difference in trial {t} at cycle {cycle}")?;
             }
             writeln!(out)?;
-            print_characterise(out, &c.report)
+            print_characterise(out, &c.report, h.engine.unwrap_or_default())
         }
     }
 }

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod compare;
 #[cfg(unix)]
 mod emulate;
+mod engines;
 mod experiments;
 mod fit;
 mod replay;
@@ -94,6 +95,11 @@ enum Command {
     /// Walk a fixed tripod gait on a simulated terrain and report distance, current, CoT and
     /// the characteristics of every gait cycle.
     Walk(walk::WalkArgs),
+    /// Sim-to-sim agreement: the same gait, terrain and seed on rapier and on MuJoCo, side by
+    /// side (distance, heading, current, c_T, the three characteristics), the gait `adapt`
+    /// converges to on each, and which findings hold on both. Needs a build with the
+    /// `mujoco` feature.
+    Engines(engines::EnginesArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -112,6 +118,7 @@ fn main() -> std::process::ExitCode {
         Command::Walk(args) => walk::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Compare(args) => compare::run(&args),
+        Command::Engines(args) => engines::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

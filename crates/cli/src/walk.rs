@@ -37,6 +37,8 @@ pub struct WalkArgs {
     /// Seed of every random element.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub engine: crate::experiments::EngineArgs,
     /// Servo polling rate, Hz per servo (1–1000).
     #[arg(long, value_name = "HZ", default_value_t = 25.0)]
     pub telemetry_rate: f64,
@@ -90,6 +92,7 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         bail!("--drop must be in [0, 1), got {}", args.drop);
     }
     let mut spec = WalkSpec::new(terrain, params, args.duration, args.seed);
+    spec.sim.engine = args.engine.engine()?;
     spec.sim.dt_s = args.dt_ms * 1e-3;
     spec.sim.telemetry = TelemetryConfig {
         rate_hz: args.telemetry_rate,
@@ -116,6 +119,7 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         .transpose()?;
     let header = terrastride_lab::record::LogHeader {
         params: Some(params),
+        engine: Some(spec.sim.engine),
         ..terrastride_lab::record::LogHeader::new("walk", &spec.terrain.name, args.seed)
     };
     let mut recorder = args.streams.open(&header, &spec.robot)?;
@@ -184,13 +188,14 @@ fn fmt_est(e: &Option<Estimate>) -> String {
 fn print_text(out: &mut impl Write, r: &WalkReport) -> std::io::Result<()> {
     writeln!(
         out,
-        "walk on {}: L_H {:.0} mm, S_L {:.0} mm, {:.2} Hz, {:.1} s, seed {}",
+        "walk on {}: L_H {:.0} mm, S_L {:.0} mm, {:.2} Hz, {:.1} s, seed {}, engine {}",
         r.terrain,
         r.leg_height_m * 1e3,
         r.stride_m * 1e3,
         r.frequency_hz,
         r.duration_s,
-        r.seed
+        r.seed,
+        r.engine
     )?;
     writeln!(
         out,

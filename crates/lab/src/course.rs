@@ -361,8 +361,12 @@ pub fn run_course_observed<P: Plant>(
 }
 
 /// [`run_course`] on the simulator.
-pub fn course_on_sim(spec: &CourseSpec, seed: u64) -> Result<CourseReport, LabError> {
+pub fn course_on_sim(
+    spec: &CourseSpec,
+    sim: impl Into<crate::sim::Simulator>,
+) -> Result<CourseReport, LabError> {
+    let sim = sim.into();
     let robot = RobotDescription::phantomx();
-    let mut plant = crate::sim::hexapod(course(spec)?, seed)?;
-    run_course(&mut plant, &robot, spec, seed)
+    let mut plant = crate::sim::hexapod(course(spec)?, sim)?;
+    run_course(&mut plant, &robot, spec, sim.seed)
 }

@@ -8,7 +8,7 @@ use terrastride_sim::terrain::Terrain;
 
 use crate::LabError;
 use crate::fixed::{FixedReport, FixedWalk, walk_fixed};
-use crate::sim::hexapod;
+use crate::sim::{Simulator, hexapod};
 use crate::trial::{DEFAULT_CONTROL_PERIOD_S, NoObserver, TrialObserver};
 
 /// The paper's two classes of terrain (§4.2).
@@ -260,13 +260,13 @@ pub fn measured_walk(params: GaitParams, cycles: u32) -> FixedWalk {
 /// names the gait.
 pub fn measure_gait(
     terrain: &Terrain,
-    seed: u64,
+    sim: impl Into<Simulator>,
     params: GaitParams,
     cycles: u32,
 ) -> Result<FixedReport, LabError> {
     measure_gait_observed(
         terrain,
-        seed,
+        sim,
         &measured_walk(params, cycles),
         &mut NoObserver,
     )
@@ -275,12 +275,12 @@ pub fn measure_gait(
 /// One fixed walk on a fresh simulator, watched by `observer`.
 pub fn measure_gait_observed(
     terrain: &Terrain,
-    seed: u64,
+    sim: impl Into<Simulator>,
     walk: &FixedWalk,
     observer: &mut dyn TrialObserver,
 ) -> Result<FixedReport, LabError> {
     let robot = RobotDescription::phantomx();
-    let mut plant = hexapod(terrain.clone(), seed)?;
+    let mut plant = hexapod(terrain.clone(), sim)?;
     walk_fixed(&mut plant, &robot, walk, observer).map_err(|e| match e {
         // The plant stopped the walk (tipped over, lost its feet, diverged): this gait's
         // failure. Any other error is not the gait's, and stays as it is.
@@ -477,15 +477,17 @@ pub fn best_point(points: &[OptimumPoint]) -> Option<OptimumPoint> {
 /// `progress()` is called from worker threads as each trial finishes.
 pub fn characterise_on_terrain(
     terrain: &Terrain,
-    seed: u64,
+    sim: impl Into<Simulator>,
     spec: &CharacteriseSpec,
     progress: &(dyn Fn() + Sync),
 ) -> Result<CharacteriseReport, LabError> {
     use rayon::prelude::*;
+    let sim = sim.into();
+    let seed = sim.seed;
     let trials: Vec<SweepTrial> = sweep_trials(spec)
         .par_iter()
         .map(|&(sweep, value_mm, p)| {
-            let report = measure_gait(terrain, seed, p, spec.cycles)?;
+            let report = measure_gait(terrain, sim, p, spec.cycles)?;
             progress();
             Ok(SweepTrial {
                 sweep,
@@ -504,11 +506,13 @@ pub fn characterise_on_terrain(
 /// [`characterise_on_terrain`]'s.
 pub fn characterise_observed(
     terrain: &Terrain,
-    seed: u64,
+    sim: impl Into<Simulator>,
     spec: &CharacteriseSpec,
     observer: &mut dyn SweepObserver,
     progress: &dyn Fn(),
 ) -> Result<CharacteriseReport, LabError> {
+    let sim = sim.into();
+    let seed = sim.seed;
     let plan = sweep_trials(spec);
     let mut trials = Vec::with_capacity(plan.len());
     for (index, &(sweep, value_mm, params)) in plan.iter().enumerate() {
@@ -525,7 +529,7 @@ pub fn characterise_observed(
             control_period_s: walk.control_period_s,
         };
         observer.begin_trial(&start);
-        let report = measure_gait_observed(terrain, seed, &walk, observer)?;
+        let report = measure_gait_observed(terrain, sim, &walk, observer)?;
         let trial = SweepTrial {
             sweep,
             value_mm,
@@ -543,19 +547,21 @@ pub fn characterise_observed(
 /// is called as gaits finish (the total grows once the refinement is known).
 pub fn optimum_on_terrain(
     terrain: &Terrain,
-    seed: u64,
+    sim: impl Into<Simulator>,
     cycles: u32,
     frequency_hz: f64,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<OptimumReport, LabError> {
     use rayon::prelude::*;
+    let sim = sim.into();
+    let seed = sim.seed;
     use std::sync::atomic::{AtomicUsize, Ordering};
     let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
     let grid = optimum_grid(&bounds, frequency_hz);
     let total = AtomicUsize::new(grid.len() + 4);
     let done = AtomicUsize::new(0);
     let walk = |p: &GaitParams| -> Result<OptimumPoint, LabError> {
-        let r = measure_gait(terrain, seed, *p, cycles)?;
+        let r = measure_gait(terrain, sim, *p, cycles)?;
         let d = done.fetch_add(1, Ordering::Relaxed) + 1;
         progress(d, total.load(Ordering::Relaxed));
         Ok(optimum_point(&r))

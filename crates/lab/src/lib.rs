@@ -12,7 +12,8 @@
 //! | [`course`] | terrain changes: walk a course of patches, detect each change, re-adapt |
 //! | [`walk`] | a simulated fixed-gait walk with its ground truth: distance, current, c_T, feet |
 //! | [`robot`] | a real robot's run: read the pose, ramp, walk (and adapt), safe stop |
-//! | [`sim`] | the experiments on the simulated PhantomX, by terrain and seed |
+//! | [`sim`] | the experiments on the simulated PhantomX, by terrain, engine and seed |
+//! | [`engines`] | sim-to-sim agreement: the same walks and adaptation on rapier and on MuJoCo |
 //! | [`csv_log`] | a trial's telemetry and goals as a long-format CSV log |
 //! | [`record`] | MCAP logs and live Foxglove streams of any trial, and their bit-for-bit replay |
 //! | [`reproduce`], [`report`], [`figures`] | the paper's experiments in one run, its report and figures |
@@ -34,6 +35,7 @@ pub mod course;
 pub mod csv_log;
 #[cfg(unix)]
 pub mod emulated;
+pub mod engines;
 pub mod experiments;
 pub mod figures;
 pub mod fixed;

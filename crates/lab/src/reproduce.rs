@@ -24,7 +24,7 @@ use crate::experiments::{
     CharacteriseReport, CharacteriseSpec, OptimumReport, SweepTrial, TerrainClass,
     characterise_report, measure_gait, optimum_grid, optimum_on_terrain, sweep_trials,
 };
-use crate::sim::adapt_on_terrain;
+use crate::sim::{Engine, Simulator, adapt_on_terrain};
 use crate::trial::{DEFAULT_CONTROL_PERIOD_S, NoObserver, Stages, Tick, Trial};
 
 /// What `reproduce` runs.
@@ -46,6 +46,9 @@ pub struct ReproduceSpec {
     pub course_patch_m: f64,
     /// The terrain-change course walked while adapting (`None`: not walked).
     pub change_course: Option<crate::course::CourseSpec>,
+    /// The physics engine of every trial.
+    #[serde(default)]
+    pub engine: Engine,
 }
 
 impl Default for ReproduceSpec {
@@ -61,6 +64,7 @@ impl Default for ReproduceSpec {
             optimum_cycles: 6,
             course_patch_m: 0.9,
             change_course: Some(crate::course::CourseSpec::default()),
+            engine: Engine::default(),
         }
     }
 }
@@ -326,10 +330,13 @@ impl Stages for Figure3Stages {
 
 /// Walk the Figure 3 course at L_H 30 mm, S_L 120 mm, 1 Hz until the body is half a patch
 /// onto the last patch (at most 60 s).
-pub fn walk_course(patch_m: f64, seed: u64) -> Result<CourseTrace, LabError> {
+pub fn walk_course(
+    patch_m: f64,
+    sim: impl Into<crate::sim::Simulator>,
+) -> Result<CourseTrace, LabError> {
     let robot = RobotDescription::phantomx();
     let (terrain, names) = course_terrain(patch_m)?;
-    let mut plant = crate::sim::hexapod(terrain, seed)?;
+    let mut plant = crate::sim::hexapod(terrain, sim)?;
     let params = GaitParams {
         leg_height_m: 0.030,
         stride_m: 0.120,
@@ -531,13 +538,14 @@ pub fn run_jobs(
         });
     };
     let seed = spec.seed;
+    let sim = |seed| Simulator::new(spec.engine, seed);
     jobs.par_iter()
         .map(|job| -> Result<JobOutput, LabError> {
             Ok(match *job {
                 JobId::Sweep { terrain, trial } => {
                     let (sw, value, p) = sweep[trial];
                     let report =
-                        measure_gait(&terrains[terrain], seed, p, spec.characterise.cycles)?;
+                        measure_gait(&terrains[terrain], sim(seed), p, spec.characterise.cycles)?;
                     finish(format!(
                         "characterise {} {:?} {value} mm",
                         spec.terrains[terrain], sw
@@ -556,7 +564,7 @@ pub fn run_jobs(
                     let walked = AtomicUsize::new(0);
                     let report = optimum_on_terrain(
                         &terrains[terrain],
-                        seed,
+                        sim(seed),
                         spec.optimum_cycles,
                         f,
                         &|_, _| {
@@ -584,7 +592,7 @@ pub fn run_jobs(
                 } => {
                     let mut a = spec.adapt.clone();
                     a.objective = objective;
-                    let r = adapt_on_terrain(&spec.terrains[terrain], seed, &a, |_| {})?;
+                    let r = adapt_on_terrain(&spec.terrains[terrain], sim(seed), &a, |_| {})?;
                     finish(format!(
                         "adapt {} {} seed {seed}",
                         spec.terrains[terrain],
@@ -598,7 +606,7 @@ pub fn run_jobs(
                     }
                 }
                 JobId::Course => {
-                    let c = walk_course(spec.course_patch_m, seed)?;
+                    let c = walk_course(spec.course_patch_m, sim(seed))?;
                     finish("course grass → mulch → concrete".to_string());
                     JobOutput::Course(c)
                 }
@@ -607,7 +615,7 @@ pub fn run_jobs(
                         field: "change_course",
                         reason: "no course given".into(),
                     })?;
-                    let r = crate::course::course_on_sim(c, seed)?;
+                    let r = crate::course::course_on_sim(c, sim(seed))?;
                     finish(format!("terrain-change course {}", c.patches.join(" → ")));
                     JobOutput::ChangeCourse(Box::new(r))
                 }

@@ -116,6 +116,8 @@ pub struct WalkReport {
     pub duration_s: f64,
     /// Seed.
     pub seed: u64,
+    /// The physics engine that simulated the walk.
+    pub engine: terrastride_sim::engine::Engine,
     /// Displacement along the initial heading over the whole walk, m.
     pub distance_m: f64,
     /// Sideways displacement, m.
@@ -303,6 +305,7 @@ pub fn walk_on_sim(
         frequency_hz: spec.params.frequency_hz,
         duration_s: walked_s,
         seed: spec.sim.seed,
+        engine: spec.sim.engine,
         distance_m: c * d[0] + s * d[1],
         lateral_m: -s * d[0] + c * d[1],
         no_slip_distance_m: spec.params.stride_m * spec.params.frequency_hz * walked_s,

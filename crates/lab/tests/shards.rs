@@ -29,6 +29,7 @@ fn small() -> ReproduceSpec {
         optimum_cycles: 2,
         course_patch_m: 0.3,
         change_course: None,
+        engine: Default::default(),
     }
 }
 

@@ -30,6 +30,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if std::env::var("LEGMB").is_ok() {
         cfg.joints = terrastride_sim::hexapod::JointModel::LegMultibodies;
     }
+    if let Ok(name) = std::env::var("ENGINE") {
+        cfg.engine =
+            terrastride_sim::engine::Engine::from_name(&name).ok_or("ENGINE: rapier or mujoco")?;
+    }
     if let Some(f) = env("GEAR_FRICTION") {
         cfg.gear_friction_nm = f;
     }

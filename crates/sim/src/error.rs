@@ -81,6 +81,21 @@ pub enum SimError {
         /// What the engine refused or did not return.
         what: &'static str,
     },
+    /// The engine asked for is not in this build.
+    #[error(
+        "the {engine} engine is not in this build: build with the cargo feature `{feature}` \
+         (see the README, \"A second physics engine\")"
+    )]
+    EngineNotBuilt {
+        /// The engine's name.
+        engine: &'static str,
+        /// The cargo feature that carries it.
+        feature: &'static str,
+    },
+    /// MuJoCo refused the model built from the robot description (a defect of the model).
+    #[cfg(feature = "mujoco")]
+    #[error("MuJoCo refused the hexapod's model")]
+    MujocoModel(#[source] mujoco_rs::error::MjModelError),
     /// A joint index past the robot's joints.
     #[error("no joint {joint}: the robot has {joints} (3 per leg)")]
     NoJoint {

@@ -34,7 +34,6 @@
 //! their mean jumped between 1.7 A and 3.0 A on the same steady walk as the sampling instant
 //! drifted by one physics step.
 
-use rapier3d_f64::prelude::*;
 use terrastride_core::telemetry::{JointRole, ServoSample};
 use terrastride_gait::plant::{
     CurrentSample, FootTruth, GroundTruthSample, JointGoals, Plant, Telemetry,
@@ -42,13 +41,11 @@ use terrastride_gait::plant::{
 use terrastride_gait::robot::RobotDescription;
 
 use crate::contact::{FootContact, Ground};
+use crate::engine::{self, Dynamics, Engine, JointDissipation, Stance};
 use crate::error::{SimError, UnstableContact};
 use crate::rng::Rng;
 use crate::servo::ServoModel;
 use crate::terrain::Terrain;
-
-type Vec3 = Vector;
-type Quat = Rotation;
 
 /// Servo telemetry as the bus delivers it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -159,7 +156,9 @@ pub struct SimConfig {
     pub goal_drop_probability: f64,
     /// What the Present Load reading reports.
     pub load_reading: LoadReading,
-    /// Joint representation.
+    /// The physics engine of the articulated body.
+    pub engine: Engine,
+    /// Joint representation on rapier (MuJoCo has one: a kinematic tree).
     pub joints: JointModel,
     /// When a walk stops being a walk: the plant stops with an error past these.
     pub upset: UpsetLimits,
@@ -225,6 +224,7 @@ impl Default for SimConfig {
             current_period_s: 0.01,
             goal_drop_probability: 0.0,
             load_reading: LoadReading::Torque,
+            engine: Engine::Rapier,
             joints: JointModel::Multibody,
             upset: UpsetLimits::default(),
         }
@@ -323,9 +323,6 @@ impl SimConfig {
 
 #[derive(Clone, Copy, Debug)]
 struct Joint {
-    parent: RigidBodyHandle,
-    child: RigidBodyHandle,
-    axis_local: Vec3,
     goal_units: u16,
     duty: f64,
     angle: f64,
@@ -334,20 +331,8 @@ struct Joint {
     max_duty: f64,
     /// No drive at all (torque off): no PWM, no back-EMF braking.
     limp: bool,
-    /// Where rapier holds this joint's damping and friction.
-    dissipation: Dissipation,
-}
-
-/// Where a joint's damping and gear friction live.
-#[derive(Clone, Copy, Debug)]
-enum Dissipation {
-    /// Implicit in a multibody (DoF `dof` of the multibody that holds `handle`).
-    Multibody {
-        handle: MultibodyJointHandle,
-        dof: usize,
-    },
-    /// Damping and friction as explicit torques.
-    Explicit,
+    /// Whether the engine holds this joint's damping and gear friction (else explicit).
+    implicit_dissipation: bool,
 }
 
 /// One joint's servo as the simulator has it at the end of the last step.
@@ -410,13 +395,12 @@ pub struct Hexapod {
     config: SimConfig,
     servo: ServoModel,
     joint_damping: f64,
-    world: PhysicsWorld,
-    body: RigidBodyHandle,
-    tibiae: Vec<RigidBodyHandle>,
+    dynamics: Box<dyn Dynamics>,
     joints: Vec<Joint>,
+    /// Each joint's (angle, speed) as the engine last read them.
+    motion: Vec<(f64, f64)>,
     /// Joint damping without the motor's back-EMF (a limp joint's), N·m·s/rad.
     bearing_damping: f64,
-    foot_local: Vec3,
     foot_radius: f64,
     ground: Ground,
     feet: Vec<FootContact>,
@@ -440,14 +424,6 @@ pub struct Hexapod {
     truth_samples: u64,
     bus_current_a: f64,
     stats: RunStats,
-}
-
-fn v3(a: [f64; 3]) -> Vec3 {
-    Vector::new(a[0], a[1], a[2])
-}
-
-fn a3(v: Vec3) -> [f64; 3] {
-    [v.x, v.y, v.z]
 }
 
 /// Refuse a terrain whose contact springs and dampers the step `dt_s` cannot integrate
@@ -535,13 +511,6 @@ pub fn check_contact_stability(
     Ok(())
 }
 
-fn rod_inertia(mass: f64, length: f64, radius: f64) -> (f64, f64) {
-    // (about the long axis, about a transverse axis through the centre)
-    let long = 0.5 * mass * radius * radius;
-    let trans = mass * (length * length / 12.0 + radius * radius / 4.0);
-    (long, trans)
-}
-
 impl Hexapod {
     /// Build the robot standing in its neutral stance on `terrain`, feet 1 mm above the ground.
     pub fn new(
@@ -570,223 +539,33 @@ impl Hexapod {
         }
         let body_z0 = ground_max + robot.stance.foot_depth + 0.001;
 
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(0.0, 0.0, -9.81);
-        world.integration_parameters.dt = config.dt_s;
-        world.integration_parameters.num_solver_iterations = config.solver_iterations;
-        world.integration_parameters.num_internal_pgs_iterations = config.pgs_iterations;
-
-        let b = &robot.body;
-        let [hx, hy, hz] = b.half_extents;
-        let body_inertia = Vector::new(
-            b.mass * (hy * hy + hz * hz) / 3.0,
-            b.mass * (hx * hx + hz * hz) / 3.0,
-            b.mass * (hx * hx + hy * hy) / 3.0,
-        );
-        let body = world.insert_body(
-            RigidBodyBuilder::dynamic()
-                .translation(Vector::new(0.0, 0.0, body_z0))
-                .additional_mass_properties(MassProperties::new(Vector::ZERO, b.mass, body_inertia))
-                .can_sleep(false),
-        );
-
-        let link_radius = 0.012;
-        let (coxa_long, coxa_trans) = rod_inertia(t.coxa_mass, t.coxa_length, link_radius);
-        let (femur_long, femur_trans) = rod_inertia(t.femur_mass, t.femur_length, link_radius);
-        // Tibia: rod of tibia_length − foot_radius down from the knee, foot sphere at its end.
-        let rod_len = t.tibia_length - t.foot_radius;
-        let tib_m = t.tibia_mass + t.foot_mass;
-        let com_z = -(t.tibia_mass * 0.5 * rod_len + t.foot_mass * rod_len) / tib_m;
-        let (rod_long, rod_trans) = rod_inertia(t.tibia_mass, rod_len, 0.008);
-        let sphere = 0.4 * t.foot_mass * t.foot_radius * t.foot_radius;
-        let tib_trans = rod_trans
-            + t.tibia_mass * (com_z + 0.5 * rod_len).powi(2)
-            + sphere
-            + t.foot_mass * (com_z + rod_len).powi(2);
-        let tib_long = rod_long + sphere;
-
         let damping = servo.back_emf_damping() + t.joint_damping;
-        let mut tibiae = Vec::with_capacity(n_legs);
-        let mut joints = Vec::with_capacity(3 * n_legs);
-        // Per joint: its multibody joint handle, if it is one.
-        let mut handles: Vec<Option<MultibodyJointHandle>> = Vec::new();
-        for (leg, mount) in robot.legs.iter().enumerate() {
-            let yaw = Quat::from_rotation_z(mount.mount_yaw);
-            let out = yaw * Vector::X; // leg direction at zero coxa angle, body-aligned frames
-            let pitch_axis = yaw * Vector::new(0.0, -1.0, 0.0);
-            let mount_b = v3(mount.mount_in_body);
-            let body_pos = Vector::new(0.0, 0.0, body_z0);
-            let impulse = config.joints == JointModel::Impulse;
-            let leg_mb = config.joints == JointModel::LegMultibodies;
-            let q = q_neutral[leg];
-            // Multibody: zero-angle poses (forward kinematics sets the angles below).
-            // Impulse and per-leg multibodies: the bodies are placed at the stance's poses
-            // (for the latter, forward kinematics then re-places femur and tibia from the coxa).
-            let (r_coxa, r_femur, r_tibia) = if impulse || leg_mb {
-                let rc = Quat::from_rotation_z(q[0]);
-                let rf = rc * Quat::from_axis_angle(pitch_axis, q[1]);
-                let rt = rf * Quat::from_axis_angle(pitch_axis, q[2]);
-                (rc, rf, rt)
-            } else {
-                (Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY)
-            };
-            let arm = if impulse { servo.armature } else { 0.0 };
-            let arm_coxa = if impulse || leg_mb {
-                servo.armature
-            } else {
-                0.0
-            };
-            let coxa_origin = body_pos + mount_b;
-            let femur_origin = coxa_origin + r_coxa * (out * t.coxa_length);
-            let tibia_origin = femur_origin + r_femur * (out * t.femur_length);
-
-            // The coxa's centre of mass in its frame. With per-leg multibodies the coxa is a
-            // free-floating multibody root, and rapier 0.36 integrates a free root's pose about
-            // its frame origin with the velocity of its centre of mass, so the coxa's frame is
-            // put at its centre of mass there (the joints' anchors shift to match).
-            let coxa_com = out * (0.5 * t.coxa_length);
-            let coxa_shift = if leg_mb { coxa_com } else { Vector::ZERO };
-            let coxa = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::from_parts(coxa_origin + r_coxa * coxa_shift, r_coxa))
-                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                        coxa_com - coxa_shift,
-                        t.coxa_mass,
-                        Vector::new(coxa_long, coxa_trans, coxa_trans + arm_coxa),
-                        yaw,
-                    ))
-                    .can_sleep(false),
-            );
-            let femur = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::from_parts(femur_origin, r_femur))
-                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                        out * (0.5 * t.femur_length),
-                        t.femur_mass,
-                        Vector::new(femur_long, femur_trans + arm, femur_trans),
-                        yaw,
-                    ))
-                    .can_sleep(false),
-            );
-            let tibia = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::from_parts(tibia_origin, r_tibia))
-                    .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                        Vector::new(0.0, 0.0, com_z),
-                        tib_m,
-                        Vector::new(tib_trans, tib_trans + arm, tib_long),
-                        yaw,
-                    ))
-                    .can_sleep(false),
-            );
-            let specs = [
-                (body, coxa, Vector::Z, mount_b, JointRole::Coxa),
-                (
-                    coxa,
-                    femur,
-                    pitch_axis,
-                    out * t.coxa_length - coxa_shift,
-                    JointRole::Femur,
-                ),
-                (
-                    femur,
-                    tibia,
-                    pitch_axis,
-                    out * t.femur_length,
-                    JointRole::Tibia,
-                ),
-            ];
-            for (j, (parent, child, axis, anchor1, _role)) in specs.into_iter().enumerate() {
-                let anchor2 = if j == 0 { -coxa_shift } else { Vector::ZERO };
-                let joint = RevoluteJointBuilder::new(axis)
-                    .local_anchor1(anchor1)
-                    .local_anchor2(anchor2)
-                    .contacts_enabled(false);
-                let dissipation = if impulse {
-                    world.insert_impulse_joint(parent, child, joint);
-                    handles.push(None);
-                    Dissipation::Explicit
-                } else if leg_mb && j == 0 {
-                    // The coxa: an impulse joint, damping and friction explicit as for
-                    // `Impulse` (a rapier velocity motor as implicit damping, tried instead,
-                    // was less accurate at 1 ms: coxa load +5.4 % against +2.1 %).
-                    world.insert_impulse_joint(parent, child, joint);
-                    handles.push(None);
-                    Dissipation::Explicit
-                } else {
-                    let h = world.insert_multibody_joint(parent, child, joint).ok_or(
-                        SimError::Multibody {
-                            what: "a joint was refused",
-                        },
-                    )?;
-                    handles.push(Some(h));
-                    Dissipation::Explicit // set to the multibody's DoF below
-                };
-                joints.push(Joint {
-                    parent,
-                    child,
-                    axis_local: axis,
-                    goal_units: servo.angle_to_units(q_neutral[leg][j]),
+        let stance = Stance { q_neutral, body_z0 };
+        let dynamics = engine::build(
+            config.engine,
+            robot,
+            &config,
+            &stance,
+            JointDissipation {
+                armature: servo.armature,
+                damping,
+                gear_friction: servo.gear_friction,
+            },
+        )?;
+        let joints: Vec<Joint> = (0..3 * n_legs)
+            .map(|k| {
+                let angle = stance.q_neutral[k / 3][k % 3];
+                Joint {
+                    goal_units: servo.angle_to_units(angle),
                     duty: 0.0,
-                    angle: q_neutral[leg][j],
+                    angle,
                     omega: 0.0,
                     max_duty: 1.0,
                     limp: false,
-                    dissipation,
-                });
-            }
-            tibiae.push(tibia);
-        }
-
-        // Joint-space servo properties and the initial angles, on the assembled multibodies.
-        if handles.len() != joints.len() {
-            return Err(SimError::Multibody {
-                what: "joints are missing",
-            });
-        }
-        // One joint handle per multibody (keyed by its root body) runs its forward kinematics.
-        let mut roots: Vec<(RigidBodyHandle, MultibodyJointHandle)> = Vec::new();
-        for (k, h) in handles.iter().enumerate() {
-            let Some(h) = *h else { continue };
-            let (mb, link_id) = world
-                .multibody_joints
-                .get_mut(h)
-                .ok_or(SimError::Multibody {
-                    what: "links were not found",
-                })?;
-            let dof = mb
-                .link(link_id)
-                .ok_or(SimError::Multibody {
-                    what: "links were not found",
-                })?
-                .assembly_id();
-            mb.armature_mut()[dof] = servo.armature;
-            mb.damping_mut()[dof] = damping;
-            mb.frictions_mut()[dof] = servo.gear_friction;
-            let mut disp = vec![0.0; mb.ndofs()];
-            disp[dof] = q_neutral[k / 3][k % 3];
-            mb.apply_displacements(&disp);
-            joints[k].dissipation = Dissipation::Multibody { handle: h, dof };
-            let root = mb.root().rigid_body_handle();
-            if !roots.iter().any(|(r, _)| *r == root) {
-                roots.push((root, h));
-            }
-        }
-        for (_, h) in &roots {
-            if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
-                if config.joints == JointModel::LegMultibodies {
-                    // rapier gives a free root's angular DoFs a default damping of
-                    // 0.1 N·m·s/rad on the link's absolute angular velocity (its linear DoFs
-                    // get none); on a coxa that is 40 % of the servo's back-EMF damping about
-                    // the coxa axis. Remove it.
-                    for d in mb.damping_mut().iter_mut().take(6) {
-                        *d = 0.0;
-                    }
+                    implicit_dissipation: dynamics.implicit_dissipation(k),
                 }
-                mb.forward_kinematics(&world.bodies, true);
-                mb.update_rigid_bodies(&mut world.bodies, false);
-            }
-        }
+            })
+            .collect();
 
         let n_servos = joints.len();
         let period = 1.0 / config.telemetry.rate_hz;
@@ -798,12 +577,10 @@ impl Hexapod {
             config,
             servo,
             joint_damping: damping,
-            world,
-            body,
-            tibiae,
+            dynamics,
+            motion: vec![(0.0, 0.0); joints.len()],
             joints,
             bearing_damping: t.joint_damping,
-            foot_local: Vector::new(0.0, 0.0, -rod_len),
             foot_radius: t.foot_radius,
             ground,
             feet: vec![FootContact::default(); n_legs],
@@ -871,14 +648,17 @@ impl Hexapod {
 
     /// Body origin in the world frame, m.
     pub fn body_position_in_world(&self) -> [f64; 3] {
-        a3(self.world.bodies[self.body].translation())
+        self.dynamics.body().position
     }
 
     /// Body heading (yaw about world z), rad.
     pub fn body_yaw(&self) -> f64 {
-        let r = self.world.bodies[self.body].rotation();
-        let fwd = *r * Vector::X;
-        fwd.y.atan2(fwd.x)
+        self.dynamics.body().yaw
+    }
+
+    /// The physics engine integrating the articulated body.
+    pub fn engine(&self) -> Engine {
+        self.config.engine
     }
 
     /// Current joint angles per leg, rad (true, unquantised).
@@ -979,11 +759,7 @@ impl Hexapod {
         } else {
             self.joint_damping
         };
-        if let Dissipation::Multibody { handle, dof } = j.dissipation {
-            if let Some((mb, _)) = self.world.multibody_joints.get_mut(handle) {
-                mb.damping_mut()[dof] = damping;
-            }
-        }
+        self.dynamics.set_joint_damping(joint, damping);
         Ok(())
     }
 
@@ -994,31 +770,19 @@ impl Hexapod {
 
     /// Foot tip positions in the world, m.
     pub fn foot_positions_in_world(&self) -> Vec<[f64; 3]> {
-        self.tibiae
-            .iter()
-            .map(|h| {
-                let rb = &self.world.bodies[*h];
-                let c = rb.position().transform_point(self.foot_local);
-                [c.x, c.y, c.z - self.foot_radius]
+        (0..self.feet.len())
+            .map(|leg| {
+                let c = self.dynamics.foot_centre(leg);
+                [c[0], c[1], c[2] - self.foot_radius]
             })
             .collect()
     }
 
     fn read_joints(&mut self) {
-        for j in &mut self.joints {
-            let p = &self.world.bodies[j.parent];
-            let c = &self.world.bodies[j.child];
-            let rel = p.rotation().inverse() * *c.rotation();
-            let s = Vector::new(rel.x, rel.y, rel.z).dot(j.axis_local);
-            let mut angle = 2.0 * s.atan2(rel.w);
-            if angle > core::f64::consts::PI {
-                angle -= core::f64::consts::TAU;
-            } else if angle <= -core::f64::consts::PI {
-                angle += core::f64::consts::TAU;
-            }
-            let axis_w = *p.rotation() * j.axis_local;
-            j.angle = angle;
-            j.omega = (c.angvel() - p.angvel()).dot(axis_w);
+        self.dynamics.read_joints(&mut self.motion);
+        for (j, (angle, omega)) in self.joints.iter_mut().zip(&self.motion) {
+            j.angle = *angle;
+            j.omega = *omega;
         }
     }
 
@@ -1031,10 +795,7 @@ impl Hexapod {
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.config.dt_s;
         self.read_joints();
-        for rb in self.world.bodies.iter_mut() {
-            rb.1.reset_forces(false);
-            rb.1.reset_torques(false);
-        }
+        self.dynamics.clear_loads();
         // Servos.
         let mut current = self.config.electrical.electronics_current_a;
         for k in 0..self.joints.len() {
@@ -1048,7 +809,7 @@ impl Hexapod {
             self.joints[k].duty = duty;
             current += self.servo.supply_current(duty, j.omega);
             let mut tau = self.servo.stall_torque * duty;
-            if let Dissipation::Explicit = j.dissipation {
+            if !j.implicit_dissipation {
                 // Implicit in a multibody; explicit here.
                 let damping = if j.limp {
                     self.bearing_damping
@@ -1057,59 +818,52 @@ impl Hexapod {
                 };
                 tau -= damping * j.omega + self.servo.gear_friction * (j.omega / 0.05).tanh();
             }
-            let axis_w = *self.world.bodies[j.parent].rotation() * j.axis_local;
-            self.world.bodies[j.child].add_torque(axis_w * tau, false);
-            self.world.bodies[j.parent].add_torque(axis_w * -tau, false);
+            self.dynamics.add_joint_torque(k, tau);
             let role = k % 3;
             self.stats.abs_torque_integral[role] += self.output_torque(&self.joints[k]).abs() * dt;
         }
         self.bus_current_a = current;
         // Feet.
-        for leg in 0..self.tibiae.len() {
-            let h = self.tibiae[leg];
-            let (centre, vel) = {
-                let rb = &self.world.bodies[h];
-                let c = rb.position().transform_point(self.foot_local);
-                let tip = c - Vector::new(0.0, 0.0, self.foot_radius);
-                (c, rb.velocity_at_point(tip))
-            };
+        for leg in 0..self.feet.len() {
+            let (centre, vel) = self
+                .dynamics
+                .foot_centre_and_tip_velocity(leg, self.foot_radius);
             let r = self.ground.foot_force(
                 &mut self.feet[leg],
-                a3(centre),
+                centre,
                 self.foot_radius,
-                a3(vel),
+                vel,
                 dt,
                 self.time_s,
             );
             self.foot_results[leg] = r;
-            let f = v3(r.force_in_world);
-            if f.length_squared() > 0.0 {
-                self.world.bodies[h].add_force_at_point(f, v3(r.tip_in_world), false);
-            }
+            self.dynamics
+                .add_foot_force(leg, r.force_in_world, r.tip_in_world);
         }
-        self.world.step();
+        self.dynamics.step();
         self.step += 1;
         // From the step count, not by accumulation: a sum of 1 ms steps drifts until the
         // clock lands one step off the controller's ticks.
         self.time_s = self.step as f64 * dt;
         self.read_joints();
 
-        let body = &self.world.bodies[self.body];
-        let pos = body.translation();
-        if !(pos.is_finite() && body.linvel().is_finite()) {
+        let body = self.dynamics.body();
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let [px, py, pz] = body.position;
+        if !(finite(&body.position) && finite(&body.linvel)) {
             return Err(SimError::Diverged {
                 time_s: self.time_s,
             });
         }
-        let up = *body.rotation() * Vector::Z;
-        self.stats.min_up_z = self.stats.min_up_z.min(up.z);
+        let up = body.up;
+        self.stats.min_up_z = self.stats.min_up_z.min(up[2]);
         let limits = self.config.upset;
-        if !up.is_finite() {
+        if !finite(&up) {
             return Err(SimError::Diverged {
                 time_s: self.time_s,
             });
         }
-        let tilt_deg = up.z.clamp(-1.0, 1.0).acos().to_degrees();
+        let tilt_deg = up[2].clamp(-1.0, 1.0).acos().to_degrees();
         if tilt_deg > limits.max_tilt_deg {
             return Err(SimError::TippedOver {
                 time_s: self.time_s,
@@ -1117,7 +871,7 @@ impl Hexapod {
                 limit_deg: limits.max_tilt_deg,
             });
         }
-        let depth_m = self.ground.height(pos.x, pos.y) - pos.z;
+        let depth_m = self.ground.height(px, py) - pz;
         if depth_m > limits.max_body_depth_m {
             return Err(SimError::ThroughGround {
                 time_s: self.time_s,
@@ -1133,7 +887,7 @@ impl Hexapod {
                 limit_s: limits.max_airborne_s,
             });
         }
-        self.stats.min_body_z = self.stats.min_body_z.min(pos.z);
+        self.stats.min_body_z = self.stats.min_body_z.min(pz);
         self.stats.duration_s += dt;
         self.stats.charge_as += self.bus_current_a * dt;
         self.stats.steps += 1;
@@ -1194,8 +948,7 @@ impl Hexapod {
     }
 
     fn ground_truth(&self) -> GroundTruthSample {
-        let body = &self.world.bodies[self.body];
-        let r = body.rotation();
+        let body = self.dynamics.body();
         let feet = self
             .feet
             .iter()
@@ -1211,11 +964,11 @@ impl Hexapod {
             .collect();
         GroundTruthSample {
             time_s: self.time_s,
-            body_position_in_world_m: a3(body.translation()),
-            world_from_body_quat: [r.w, r.x, r.y, r.z],
-            body_yaw_rad: self.body_yaw(),
-            body_velocity_in_world_mps: a3(body.linvel()),
-            body_angular_velocity_in_world_radps: a3(body.angvel()),
+            body_position_in_world_m: body.position,
+            world_from_body_quat: body.quat_wxyz,
+            body_yaw_rad: body.yaw,
+            body_velocity_in_world_mps: body.linvel,
+            body_angular_velocity_in_world_radps: body.angvel,
             feet,
             bus_current_a: self.bus_current_a,
         }
@@ -1230,10 +983,10 @@ impl Plant for Hexapod {
     }
 
     fn send_goals(&mut self, goals: &JointGoals) -> Result<(), SimError> {
-        if goals.positions_rad.len() != self.tibiae.len() {
+        if goals.positions_rad.len() != self.feet.len() {
             return Err(SimError::GoalShape {
                 got: goals.positions_rad.len(),
-                expected: self.tibiae.len(),
+                expected: self.feet.len(),
             });
         }
         if self.config.goal_drop_probability > 0.0

@@ -9,7 +9,8 @@
 //! | [`servo`] | AX-12A P-control with compliance margin/slope, torque–speed curve, present-load register, current |
 //! | [`contact`] | elastic-plastic ground with footprints, stick–slip friction, drag layer, relief and holes |
 //! | [`terrain`] | terrains as validated TOML; concrete, carpet, grass, mulch built in; courses |
-//! | [`hexapod`] | the multibody robot, the telemetry scheduler, ground truth; implements `Plant` |
+//! | [`hexapod`] | the robot: servos, electrical model, telemetry scheduler, ground truth, upset guards; implements `Plant` |
+//! | [`engine`] | the articulated dynamics: rapier3d (default) or MuJoCo (feature `mujoco`) |
 //!
 //! Everything is deterministic: the same seed gives a bit-identical run.
 //!
@@ -32,6 +33,7 @@
 #![warn(missing_docs)]
 
 pub mod contact;
+pub mod engine;
 pub mod error;
 pub mod hexapod;
 pub mod rng;

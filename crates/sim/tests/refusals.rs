@@ -5,6 +5,7 @@
 use terrastride_gait::cpg::{GaitBounds, GaitParams, TripodCpg};
 use terrastride_gait::plant::{JointGoals, Plant, Telemetry};
 use terrastride_gait::robot::RobotDescription;
+use terrastride_sim::engine::Engine;
 use terrastride_sim::error::SimError;
 use terrastride_sim::hexapod::{
     CONTACT_STABILITY_LIMIT, Hexapod, SimConfig, UpsetLimits, check_contact_stability,
@@ -140,8 +141,14 @@ fn dampers_and_layers_past_the_bound_are_refused_by_name() {
     );
 }
 
+/// The engines of this build: the refusals are the plant's, whichever engine integrates.
+fn engines() -> impl Iterator<Item = Engine> {
+    Engine::ALL.into_iter().filter(|e| e.is_available())
+}
+
 /// Stand on concrete for 0.5 s, then hold every leg's femur and tibia at these angles.
 fn hold_posture(
+    engine: Engine,
     left: [f64; 2],
     right: [f64; 2],
     upset: UpsetLimits,
@@ -149,6 +156,7 @@ fn hold_posture(
     let robot = RobotDescription::phantomx();
     let config = SimConfig {
         upset,
+        engine,
         ..SimConfig::default()
     };
     let mut plant = sim(Terrain::builtin("concrete").unwrap(), config).unwrap();
@@ -184,8 +192,15 @@ fn hold_posture(
 
 #[test]
 fn a_robot_that_tips_over_stops_the_walk_with_the_tilt() {
-    // Every femur pressed fully down: the body rolls over.
-    let (r, tilt) = hold_posture([-1.7, 0.0], [-1.7, 0.0], UpsetLimits::default());
+    for engine in engines() {
+        tips_over(engine);
+    }
+}
+
+fn tips_over(engine: Engine) {
+    // The left femurs pressed fully down, the right legs straight out: the body rolls over.
+    // (All six pressed down is a balance that only round-off tips, so it is no test.)
+    let (r, tilt) = hold_posture(engine, [-1.7, 0.0], [0.0, 0.0], UpsetLimits::default());
     match r {
         Err(SimError::TippedOver {
             tilt_deg,
@@ -196,18 +211,18 @@ fn a_robot_that_tips_over_stops_the_walk_with_the_tilt() {
             assert!(tilt_deg > 60.0 && tilt_deg < 62.0, "{tilt_deg}");
             assert!((tilt - tilt_deg).abs() < 1e-9);
         }
-        other => panic!("{other:?}"),
+        other => panic!("{engine}: {other:?}"),
     }
     // One side up, the other down: the body leans by about 34°, inside the default limit, and
     // past a limit of 20°.
-    let (r, tilt) = hold_posture([1.5, 0.0], [-1.5, 0.0], UpsetLimits::default());
-    assert!(r.is_ok(), "{r:?}");
-    assert!(tilt > 25.0 && tilt < 45.0, "{tilt}");
+    let (r, tilt) = hold_posture(engine, [1.5, 0.0], [-1.5, 0.0], UpsetLimits::default());
+    assert!(r.is_ok(), "{engine}: {r:?}");
+    assert!(tilt > 25.0 && tilt < 45.0, "{engine}: {tilt}");
     let strict = UpsetLimits {
         max_tilt_deg: 20.0,
         ..UpsetLimits::default()
     };
-    let (r, _) = hold_posture([1.5, 0.0], [-1.5, 0.0], strict);
+    let (r, _) = hold_posture(engine, [1.5, 0.0], [-1.5, 0.0], strict);
     assert!(
         matches!(r, Err(SimError::TippedOver { tilt_deg, .. }) if tilt_deg > 20.0),
         "{r:?}"
@@ -216,17 +231,47 @@ fn a_robot_that_tips_over_stops_the_walk_with_the_tilt() {
 
 #[test]
 fn a_robot_that_folds_its_legs_stops_the_walk() {
+    for engine in engines() {
+        folds(engine);
+    }
+}
+
+fn folds(engine: Engine) {
     // Every foot pulled up: the feet leave the ground, then the body (which has no collision
     // shape) would sink through it.
-    let (r, _) = hold_posture([1.7, 2.2], [1.7, 2.2], UpsetLimits::default());
-    assert!(matches!(r, Err(SimError::ThroughGround { .. })), "{r:?}");
+    let (r, _) = hold_posture(engine, [1.7, 2.2], [1.7, 2.2], UpsetLimits::default());
+    assert!(
+        matches!(r, Err(SimError::ThroughGround { .. })),
+        "{engine}: {r:?}"
+    );
     let quick = UpsetLimits {
         max_airborne_s: 0.02,
         ..UpsetLimits::default()
     };
-    let (r, _) = hold_posture([1.7, 2.2], [1.7, 2.2], quick);
+    let (r, _) = hold_posture(engine, [1.7, 2.2], [1.7, 2.2], quick);
     assert!(
         matches!(r, Err(SimError::Airborne { airborne_s, .. }) if airborne_s > 0.02),
-        "{r:?}"
+        "{engine}: {r:?}"
     );
+}
+
+#[test]
+fn an_engine_this_build_lacks_is_refused_by_name() {
+    for engine in Engine::ALL.into_iter().filter(|e| !e.is_available()) {
+        let config = SimConfig {
+            engine,
+            ..SimConfig::default()
+        };
+        let e = sim(Terrain::builtin("concrete").unwrap(), config)
+            .err()
+            .expect("refused");
+        assert!(
+            matches!(e, SimError::EngineNotBuilt { engine: name, feature } if name == engine.name() && feature == "mujoco"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("--features") || e.to_string().contains("cargo feature"),
+            "{e}"
+        );
+    }
 }

@@ -98,6 +98,10 @@ pub struct LogHeader {
     /// The terrain's class (`characterise` logs; the replayed report's).
     #[serde(default)]
     pub terrain_class: Option<TerrainClass>,
+    /// The physics engine of a simulated run (`None`: a robot's, or a log from before
+    /// engines were named: rapier).
+    #[serde(default)]
+    pub engine: Option<terrastride_sim::engine::Engine>,
 }
 
 impl LogHeader {
@@ -116,6 +120,7 @@ impl LogHeader {
             run: None,
             robot: None,
             terrain_class: None,
+            engine: None,
         }
     }
 }

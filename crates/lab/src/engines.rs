@@ -1,0 +1,237 @@
+//! Sim-to-sim agreement: the same gait on the same terrain and seed on both physics engines,
+//! side by side, and the gait `adapt` converges to on each.
+//!
+//! A finding that holds on one engine only may be an artefact of it. Both engines share the
+//! robot description, the servo and electrical model and the foot–terrain law; only the
+//! articulated dynamics differ ([`terrastride_sim::engine`]), so a difference here is one of
+//! integrating the same mechanism.
+
+use serde::Serialize;
+use terrastride_gait::cpg::GaitParams;
+use terrastride_sim::engine::Engine;
+use terrastride_sim::terrain::Terrain;
+
+use crate::LabError;
+use crate::adapt::{AdaptSpec, ObjectiveKind};
+use crate::sim::{Simulator, adapt_on_terrain};
+use crate::trial::NoObserver;
+use crate::walk::{WalkReport, WalkSpec, walk_on_sim};
+
+/// What to compare.
+#[derive(Clone, Debug)]
+pub struct AgreementSpec {
+    /// Built-in terrains.
+    pub terrains: Vec<String>,
+    /// Seed of both engines' runs.
+    pub seed: u64,
+    /// The gait walked on both.
+    pub params: GaitParams,
+    /// Walking time, s.
+    pub duration_s: f64,
+    /// The adaptation trial run on both (`None`: not run).
+    pub adapt: Option<AdaptSpec>,
+}
+
+impl Default for AgreementSpec {
+    /// The four built-in terrains, seed 1, the tripod at L_H 30 mm, S_L 120 mm, 1 Hz for
+    /// 20 s, and `adapt` with the measured cost of transport.
+    fn default() -> Self {
+        AgreementSpec {
+            terrains: terrastride_sim::terrain::BUILTIN_NAMES
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            seed: 1,
+            params: GaitParams {
+                leg_height_m: 0.030,
+                stride_m: 0.120,
+                frequency_hz: 1.0,
+            },
+            duration_s: 20.0,
+            adapt: Some(AdaptSpec::new(ObjectiveKind::Cot)),
+        }
+    }
+}
+
+/// One engine's figures on one terrain.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EngineFigures {
+    /// The engine.
+    pub engine: Engine,
+    /// Forward displacement over the walk, m.
+    pub distance_m: f64,
+    /// Heading change, degrees.
+    pub heading_drift_deg: f64,
+    /// Mean bus current over the measured window, A.
+    pub mean_current_a: Option<f64>,
+    /// Cost of transport over the window.
+    pub cost_of_transport: Option<f64>,
+    /// Mean resistance over the cycles, N·m.
+    pub resistance_nm: Option<f64>,
+    /// Mean slippage, 1/(N·m).
+    pub slippage_per_nm: Option<f64>,
+    /// Mean sinkage, N·m.
+    pub sinkage_nm: Option<f64>,
+    /// Cycles with characteristics.
+    pub cycles: usize,
+    /// Simulated / wall-clock time of the walk.
+    pub real_time_factor: f64,
+    /// The adapted gait's leg height and stride, mm, and whether the filter converged.
+    pub adapted: Option<AdaptedGait>,
+}
+
+/// Where `adapt` ended.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct AdaptedGait {
+    /// Leg height of the adapted window, mm.
+    pub leg_height_mm: f64,
+    /// Stride of the adapted window, mm.
+    pub stride_mm: f64,
+    /// Cost of transport of the adapted window.
+    pub cost_of_transport: f64,
+    /// %c_T: the adapted window's against the initial one's.
+    pub percent_cot: f64,
+    /// Whether the filter converged.
+    pub converged: bool,
+}
+
+/// Both engines on one terrain.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TerrainAgreement {
+    /// The terrain.
+    pub terrain: String,
+    /// rapier's figures.
+    pub rapier: EngineFigures,
+    /// MuJoCo's figures.
+    pub mujoco: EngineFigures,
+}
+
+impl TerrainAgreement {
+    /// MuJoCo's `f` relative to rapier's, %: `100 (m − r) / |r|` (`None` when either is
+    /// missing or rapier's is 0).
+    pub fn relative_pct(&self, f: impl Fn(&EngineFigures) -> Option<f64>) -> Option<f64> {
+        let (r, m) = (f(&self.rapier)?, f(&self.mujoco)?);
+        (r != 0.0).then(|| 100.0 * (m - r) / r.abs())
+    }
+}
+
+/// The comparison and what holds on both engines.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AgreementReport {
+    /// Seed.
+    pub seed: u64,
+    /// The gait walked, SI.
+    pub params: GaitParams,
+    /// Walking time, s.
+    pub duration_s: f64,
+    /// Per terrain.
+    pub terrains: Vec<TerrainAgreement>,
+    /// Terrains by mean resistance, least first, on rapier and on MuJoCo.
+    pub resistance_order: [Vec<String>; 2],
+}
+
+impl AgreementReport {
+    /// Whether both engines order the terrains by resistance alike.
+    pub fn same_resistance_order(&self) -> bool {
+        self.resistance_order[0] == self.resistance_order[1]
+    }
+}
+
+fn figures(w: &WalkReport) -> EngineFigures {
+    EngineFigures {
+        engine: w.engine,
+        distance_m: w.distance_m,
+        heading_drift_deg: w.heading_drift_deg,
+        mean_current_a: w.mean_bus_current_a,
+        cost_of_transport: w.cost_of_transport,
+        resistance_nm: w.means.resistance,
+        slippage_per_nm: w.means.slippage,
+        sinkage_nm: w.means.sinkage,
+        cycles: w.cycles.len(),
+        real_time_factor: w.real_time_factor,
+        adapted: None,
+    }
+}
+
+fn order_by_resistance(
+    rows: &[TerrainAgreement],
+    pick: fn(&TerrainAgreement) -> &EngineFigures,
+) -> Vec<String> {
+    let mut v: Vec<(f64, String)> = rows
+        .iter()
+        .map(|r| (pick(r).resistance_nm.unwrap_or(f64::NAN), r.terrain.clone()))
+        .collect();
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    v.into_iter().map(|(_, n)| n).collect()
+}
+
+/// Walk and adapt per `spec` on both engines; `progress(done, total)` after each run.
+///
+/// # Errors
+/// An engine this build does not carry, an unknown terrain, or a run that fails (the
+/// plant's refusals included) on either engine.
+pub fn agreement(
+    spec: &AgreementSpec,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<AgreementReport, LabError> {
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let runs: Vec<(usize, Engine)> = (0..spec.terrains.len())
+        .flat_map(|t| [(t, Engine::Rapier), (t, Engine::Mujoco)])
+        .collect();
+    let per_run = if spec.adapt.is_some() { 2 } else { 1 };
+    let total = runs.len() * per_run;
+    let done = AtomicUsize::new(0);
+    let tick = || progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+    let results: Vec<EngineFigures> = runs
+        .par_iter()
+        .map(|&(t, engine)| -> Result<EngineFigures, LabError> {
+            let name = &spec.terrains[t];
+            let mut walk = WalkSpec::new(
+                Terrain::builtin(name)?,
+                spec.params,
+                spec.duration_s,
+                spec.seed,
+            );
+            walk.sim.engine = engine;
+            let w = walk_on_sim(&walk, &mut NoObserver, |_| {})?;
+            tick();
+            let mut f = figures(&w);
+            if let Some(a) = &spec.adapt {
+                let r = adapt_on_terrain(name, Simulator::new(engine, spec.seed), a, |_| {})?;
+                tick();
+                f.adapted = Some(AdaptedGait {
+                    leg_height_mm: r.adapted.leg_height_mm,
+                    stride_mm: r.adapted.stride_mm,
+                    cost_of_transport: r.adapted.cost_of_transport,
+                    percent_cot: r.percent_cot,
+                    converged: r.converged,
+                });
+            }
+            Ok(f)
+        })
+        .collect::<Result<_, _>>()?;
+    let mut it = results.into_iter();
+    let mut terrains = Vec::with_capacity(spec.terrains.len());
+    for name in &spec.terrains {
+        let (Some(rapier), Some(mujoco)) = (it.next(), it.next()) else {
+            break;
+        };
+        terrains.push(TerrainAgreement {
+            terrain: name.clone(),
+            rapier,
+            mujoco,
+        });
+    }
+    let resistance_order = [
+        order_by_resistance(&terrains, |r| &r.rapier),
+        order_by_resistance(&terrains, |r| &r.mujoco),
+    ];
+    Ok(AgreementReport {
+        seed: spec.seed,
+        params: spec.params,
+        duration_s: spec.duration_s,
+        terrains,
+        resistance_order,
+    })
+}
