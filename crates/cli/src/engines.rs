@@ -182,7 +182,36 @@ fn print_report(out: &mut impl Write, r: &AgreementReport) -> std::io::Result<()
         } else {
             "a different order"
         }
-    )
+    )?;
+    writeln!(
+        out,
+        "\nagreement, MuJoCo against rapier (adapted gaits: % of the bounds' range)"
+    )?;
+    for c in &r.criteria {
+        writeln!(
+            out,
+            "  {:<20} worst {:>8} {:<10} limit {:>4.0} %  {}",
+            c.quantity,
+            c.worst_pct.map_or("—".into(), |w| format!("{w:.1} %")),
+            c.worst_terrain
+                .as_deref()
+                .map_or(String::new(), |t| format!("({t})")),
+            c.limit_pct,
+            if c.met { "met" } else { "NOT met" }
+        )?;
+    }
+    let yes = |b: bool| if b { "yes" } else { "no" };
+    writeln!(out, "\n{:<66} {:>6} {:>6}", "finding", "rapier", "MuJoCo")?;
+    for f in &r.findings {
+        writeln!(
+            out,
+            "  {:<64} {:>6} {:>6}",
+            f.claim,
+            yes(f.rapier),
+            yes(f.mujoco)
+        )?;
+    }
+    Ok(())
 }
 
 fn row(out: &mut impl Write, terrain: &str, f: &EngineFigures) -> std::io::Result<()> {

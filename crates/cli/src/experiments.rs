@@ -10,13 +10,15 @@ use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_gait::robot::RobotDescription;
 use terrastride_lab::adapt::{AdaptReport, AdaptSpec, ObjectiveKind};
 use terrastride_lab::experiments::{
-    CharacteriseReport, CharacteriseSpec, characterise_observed, characterise_on_terrain,
-    optimum_on_terrain, sweep_trials,
+    CharacteriseReport, CharacteriseSpec, OptimumReport, characterise_observed,
+    characterise_on_terrain, optimum_on_terrain, sweep_trials,
 };
 use terrastride_lab::record::{
     DEFAULT_LIVE_PORT, LiveOptions, LogHeader, Outputs, Recorder, Replayed,
 };
+use terrastride_lab::reproduce::Shard;
 use terrastride_lab::sim::{Engine, Simulator};
+use terrastride_lab::split::{SplitCommand, SplitPart, SplitReport, SplitRun, TerrainSource};
 use terrastride_sim::terrain::Terrain;
 
 use crate::signals::{StopOnSignal, StopSignals, stopped_early};
@@ -104,6 +106,78 @@ impl TerrainArgs {
             _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
         })
     }
+
+    /// The terrain's TOML text, which a split run's parts carry.
+    pub fn source(&self) -> anyhow::Result<TerrainSource> {
+        Ok(match (&self.terrain, &self.terrain_file) {
+            (Some(name), None) => TerrainSource::builtin(name)?,
+            (None, Some(path)) => TerrainSource::file(path)?,
+            _ => bail!("give exactly one of --terrain NAME or --terrain-file PATH"),
+        })
+    }
+}
+
+/// A part of a run split across machines.
+#[derive(clap::Args, Debug)]
+pub struct SplitArgs {
+    /// Walk only part K of N of the run's independent gaits (every N-th, from the K-th) and
+    /// write them to DIR/shard-K-of-N.json; `terrastride merge` joins the N parts into the
+    /// report one run prints. For a cluster: one array task per part (see docs/cluster.md).
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// Where --shard writes its part.
+    #[arg(long, value_name = "DIR", default_value = "parts", requires = "shard")]
+    out: PathBuf,
+}
+
+impl SplitArgs {
+    /// Run part `--shard` of `run` and write it, if a part was asked for; `Ok(false)` if not.
+    fn run_part(&self, run: impl FnOnce() -> anyhow::Result<SplitRun>) -> anyhow::Result<bool> {
+        let Some(text) = &self.shard else {
+            return Ok(false);
+        };
+        let shard = Shard::parse(text)?;
+        let run = run()?;
+        let b = bar(
+            1,
+            "walking {bar:40} {pos}/{len} gaits of this part, eta {eta}",
+        );
+        let part = terrastride_lab::split::run_part(&run, shard, &follow(&b))?;
+        b.finish_and_clear();
+        write_part(
+            &self.out,
+            shard,
+            &part,
+            part.walks.len(),
+            part.wall_s,
+            "gaits",
+        )?;
+        Ok(true)
+    }
+}
+
+/// Write a part of a split run to `dir/shard-K-of-N.json` and say so.
+fn write_part(
+    dir: &std::path::Path,
+    shard: Shard,
+    part: &impl serde::Serialize,
+    jobs: usize,
+    wall_s: f64,
+    what: &str,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join(format!("shard-{}-of-{}.json", shard.index, shard.count));
+    std::fs::write(&path, serde_json::to_string(part)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(writeln!(
+        out,
+        "part {}/{}: {jobs} {what} in {wall_s:.0} s wall-clock; wrote {} (join the parts with \
+         `terrastride merge`)",
+        shard.index,
+        shard.count,
+        path.display()
+    ))
 }
 
 /// Where the streams of a run go: an MCAP file, a live Foxglove connection, or both (one
@@ -536,6 +610,8 @@ pub struct CharacteriseArgs {
     seed: u64,
     #[command(flatten)]
     engine: EngineArgs,
+    #[command(flatten)]
+    split: SplitArgs,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -564,6 +640,19 @@ pub fn characterise(args: &CharacteriseArgs) -> anyhow::Result<()> {
     let trials = sweep_trials(&spec);
     for (_, _, p) in &trials {
         check_gait(&RobotDescription::phantomx(), p)?;
+    }
+    if args.split.shard.is_some() && (args.streams.record.is_some() || args.streams.live) {
+        bail!("--shard walks part of a sweep; record or stream the whole run instead");
+    }
+    if args.split.run_part(|| {
+        Ok(SplitRun {
+            command: SplitCommand::Characterise { spec: spec.clone() },
+            terrain: args.terrain.source()?,
+            engine: sim.engine,
+            seed: sim.seed,
+        })
+    })? {
+        return Ok(());
     }
     let b = bar(
         trials.len() as u64,
@@ -680,6 +769,8 @@ pub struct OptimumArgs {
     seed: u64,
     #[command(flatten)]
     engine: EngineArgs,
+    #[command(flatten)]
+    split: SplitArgs,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -692,6 +783,19 @@ pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
     if args.cycles < 2 || args.cycles > 600 {
         bail!("--cycles must be in 2..=600, got {}", args.cycles);
     }
+    if args.split.run_part(|| {
+        Ok(SplitRun {
+            command: SplitCommand::Optimum {
+                cycles: args.cycles,
+                frequency_hz: 1.0,
+            },
+            terrain: args.terrain.source()?,
+            engine: sim.engine,
+            seed: sim.seed,
+        })
+    })? {
+        return Ok(());
+    }
     let b = bar(20, "searching {bar:40} {pos}/{len} gaits, eta {eta}");
     let report = optimum_on_terrain(&terrain, sim, args.cycles, 1.0, &follow(&b))?;
     b.finish_and_clear();
@@ -699,48 +803,55 @@ pub fn optimum(args: &OptimumArgs) -> anyhow::Result<()> {
     print_or_pipe(if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)
     } else {
-        (|| {
-            writeln!(
-                out,
-                "optimum on {}, seed {}, engine {}, {} cycles per gait",
-                report.terrain, report.seed, sim.engine, args.cycles
-            )?;
-            writeln!(
-                out,
-                "{:>8} {:>8} {:>10} {:>10} {:>8}",
-                "L_H mm", "S_L mm", "current A", "speed m/s", "c_T"
-            )?;
-            for p in &report.points {
-                writeln!(
-                    out,
-                    "{:>8.1} {:>8.1} {:>10.3} {:>10.4} {:>8.3}",
-                    p.leg_height_mm, p.stride_mm, p.current_a, p.speed_mps, p.cost_of_transport
-                )?;
-            }
-            for f in &report.failed {
-                writeln!(
-                    out,
-                    "{:>8.1} {:>8.1}   walk failed, left out: {}",
-                    f.leg_height_mm, f.stride_mm, f.reason
-                )?;
-            }
-            writeln!(
-                out,
-                "best: L_H {:.1} mm, S_L {:.1} mm, c_T {:.3}{}",
-                report.best.leg_height_mm,
-                report.best.stride_mm,
-                report.best.cost_of_transport,
-                if report.failed.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        " (among the gaits that walked; {} failed)",
-                        report.failed.len()
-                    )
-                }
-            )
-        })()
+        print_optimum(&mut out, &report, sim.engine, args.cycles)
     })
+}
+
+fn print_optimum(
+    out: &mut impl Write,
+    report: &OptimumReport,
+    engine: Engine,
+    cycles: u32,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "optimum on {}, seed {}, engine {engine}, {cycles} cycles per gait",
+        report.terrain, report.seed
+    )?;
+    writeln!(
+        out,
+        "{:>8} {:>8} {:>10} {:>10} {:>8}",
+        "L_H mm", "S_L mm", "current A", "speed m/s", "c_T"
+    )?;
+    for p in &report.points {
+        writeln!(
+            out,
+            "{:>8.1} {:>8.1} {:>10.3} {:>10.4} {:>8.3}",
+            p.leg_height_mm, p.stride_mm, p.current_a, p.speed_mps, p.cost_of_transport
+        )?;
+    }
+    for f in &report.failed {
+        writeln!(
+            out,
+            "{:>8.1} {:>8.1}   walk failed, left out: {}",
+            f.leg_height_mm, f.stride_mm, f.reason
+        )?;
+    }
+    writeln!(
+        out,
+        "best: L_H {:.1} mm, S_L {:.1} mm, c_T {:.3}{}",
+        report.best.leg_height_mm,
+        report.best.stride_mm,
+        report.best.cost_of_transport,
+        if report.failed.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (among the gaits that walked; {} failed)",
+                report.failed.len()
+            )
+        }
+    )
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -770,15 +881,18 @@ pub struct ReproduceArgs {
     engine: EngineArgs,
 }
 
-/// `merge`: the parts of a split `reproduce` run into its report.
+/// `merge`: the parts of a split `reproduce`, `characterise` or `optimum` run into its report.
 #[derive(clap::Args, Debug)]
 pub struct MergeArgs {
     /// The parts: `shard-K-of-N.json` files, or directories holding them.
     #[arg(required = true, num_args = 1.., value_name = "PATH")]
     parts: Vec<PathBuf>,
-    /// Output directory of the report (created if missing).
+    /// Output directory of a `reproduce` run's report (created if missing).
     #[arg(long, value_name = "DIR", default_value = "reproduce-report")]
     out: PathBuf,
+    /// Print a `characterise` or `optimum` run's report as JSON (as the command's --json).
+    #[arg(long)]
+    json: bool,
 }
 
 /// Run `merge`.
@@ -804,13 +918,38 @@ pub fn merge(args: &MergeArgs) -> anyhow::Result<()> {
             files.push(p.clone());
         }
     }
-    let mut parts = Vec::with_capacity(files.len());
+    let (mut parts, mut split_parts) = (Vec::new(), Vec::new());
     for f in &files {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
-        let part: terrastride_lab::reproduce::ShardResults = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not the results of a reproduce shard", f.display()))?;
-        parts.push(part);
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not the JSON of a part", f.display()))?;
+        if value.get("run").is_some() {
+            let part: SplitPart = serde_json::from_value(value).with_context(|| {
+                format!(
+                    "{}: not a part of a characterise or optimum run",
+                    f.display()
+                )
+            })?;
+            split_parts.push(part);
+        } else {
+            let part: terrastride_lab::reproduce::ShardResults = serde_json::from_value(value)
+                .with_context(|| {
+                    format!("{}: not the results of a reproduce shard", f.display())
+                })?;
+            parts.push(part);
+        }
+    }
+    if !split_parts.is_empty() {
+        if !parts.is_empty() {
+            bail!("merge: the parts mix a reproduce run with a characterise or optimum run");
+        }
+        return merge_split(split_parts, args.json);
+    }
+    if args.json {
+        bail!(
+            "merge --json: a reproduce run's report is a directory (its results.json); drop --json"
+        );
     }
     let results = terrastride_lab::reproduce::merge(parts)?;
     eprintln!(
@@ -821,6 +960,46 @@ pub fn merge(args: &MergeArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     write_report_and_summary(&results, &args.out)
+}
+
+/// Merge the parts of a split `characterise` or `optimum` run and print its report.
+fn merge_split(parts: Vec<SplitPart>, json: bool) -> anyhow::Result<()> {
+    let run = parts[0].run.clone();
+    eprintln!(
+        "merge: {} parts of {} on {}, seed {}, engine {}",
+        parts.len(),
+        match run.command {
+            SplitCommand::Characterise { .. } => "a characterisation sweep",
+            SplitCommand::Optimum { .. } => "an optimum search (walking its refinement here)",
+        },
+        run.terrain.origin,
+        run.seed,
+        run.engine
+    );
+    if !run.engine.is_available() {
+        bail!(
+            "merge: the parts ran on {}, which this build has no engine for; build with \
+             `--features mujoco` (README, \"A second physics engine\")",
+            run.engine
+        );
+    }
+    let b = bar(4, "refining {bar:40} {pos}/{len} gaits, eta {eta}");
+    let report = terrastride_lab::split::merge(parts, &follow(&b))?;
+    b.finish_and_clear();
+    let mut out = std::io::stdout().lock();
+    print_or_pipe(match (&report, json) {
+        (SplitReport::Characterise(r), true) => {
+            writeln!(out, "{}", serde_json::to_string_pretty(r)?)
+        }
+        (SplitReport::Optimum(r), true) => writeln!(out, "{}", serde_json::to_string_pretty(r)?),
+        (SplitReport::Characterise(r), false) => print_characterise(&mut out, r, run.engine),
+        (SplitReport::Optimum(r), false) => {
+            let SplitCommand::Optimum { cycles, .. } = run.command else {
+                unreachable!("an optimum report comes of an optimum run")
+            };
+            print_optimum(&mut out, r, run.engine, cycles)
+        }
+    })
 }
 
 /// Run `reproduce`.
@@ -867,23 +1046,14 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
     if let Some(shard) = shard {
         let part = terrastride_lab::reproduce::run_shard(&spec, shard, &on_progress)?;
         b.finish_and_clear();
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("cannot create {}", args.out.display()))?;
-        let path = args
-            .out
-            .join(format!("shard-{}-of-{}.json", shard.index, shard.count));
-        std::fs::write(&path, serde_json::to_string(&part)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        let mut out = std::io::stdout().lock();
-        return print_or_pipe(writeln!(
-            out,
-            "part {}/{}: {} jobs in {:.0} s wall-clock; wrote {} (join the parts with `terrastride merge`)",
-            shard.index,
-            shard.count,
+        return write_part(
+            &args.out,
+            shard,
+            &part,
             part.outputs.len(),
             part.wall_s,
-            path.display()
-        ));
+            "jobs",
+        );
     }
     let results = terrastride_lab::reproduce::run(&spec, &on_progress)?;
     b.finish_and_clear();

@@ -7,7 +7,7 @@
 //! integrating the same mechanism.
 
 use serde::Serialize;
-use terrastride_gait::cpg::GaitParams;
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_sim::engine::Engine;
 use terrastride_sim::terrain::Terrain;
 
@@ -128,7 +128,43 @@ pub struct AgreementReport {
     pub terrains: Vec<TerrainAgreement>,
     /// Terrains by mean resistance, least first, on rapier and on MuJoCo.
     pub resistance_order: [Vec<String>; 2],
+    /// The agreement criteria, each with its worst terrain.
+    pub criteria: Vec<Criterion>,
+    /// Findings of the report, each judged on both engines.
+    pub findings: Vec<Finding>,
 }
+
+/// One cross-engine criterion: the largest difference over the terrains against its limit.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Criterion {
+    /// What is compared.
+    pub quantity: String,
+    /// The largest |difference| over the terrains, % (of rapier's value, or of the gait
+    /// bounds' range for an adapted gait); `None` when no terrain has the figure.
+    pub worst_pct: Option<f64>,
+    /// The terrain of the largest difference.
+    pub worst_terrain: Option<String>,
+    /// The limit, %.
+    pub limit_pct: f64,
+    /// `worst_pct ≤ limit_pct` (false when there is no figure).
+    pub met: bool,
+}
+
+/// A finding of the report and whether it holds on each engine.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Finding {
+    /// The claim.
+    pub claim: String,
+    /// It holds on rapier.
+    pub rapier: bool,
+    /// It holds on MuJoCo.
+    pub mujoco: bool,
+}
+
+/// The limit of the distance and current criteria, % of rapier's value.
+pub const WALK_LIMIT_PCT: f64 = 10.0;
+/// The limit of the adapted gait's difference, % of the bounds' range.
+pub const ADAPTED_LIMIT_PCT: f64 = 10.0;
 
 impl AgreementReport {
     /// Whether both engines order the terrains by resistance alike.
@@ -151,6 +187,101 @@ fn figures(w: &WalkReport) -> EngineFigures {
         real_time_factor: w.real_time_factor,
         adapted: None,
     }
+}
+
+fn criterion(
+    rows: &[TerrainAgreement],
+    quantity: &str,
+    limit_pct: f64,
+    diff_pct: impl Fn(&TerrainAgreement) -> Option<f64>,
+) -> Criterion {
+    let worst = rows
+        .iter()
+        .filter_map(|t| Some((diff_pct(t)?.abs(), &t.terrain)))
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    Criterion {
+        quantity: quantity.to_string(),
+        worst_pct: worst.map(|w| w.0),
+        worst_terrain: worst.map(|w| w.1.clone()),
+        limit_pct,
+        met: worst.is_some_and(|w| w.0 <= limit_pct),
+    }
+}
+
+fn criteria(rows: &[TerrainAgreement], bounds: &GaitBounds) -> Vec<Criterion> {
+    let mut v = vec![
+        criterion(rows, "distance", WALK_LIMIT_PCT, |t| {
+            t.relative_pct(|f| Some(f.distance_m))
+        }),
+        criterion(rows, "mean bus current", WALK_LIMIT_PCT, |t| {
+            t.relative_pct(|f| f.mean_current_a)
+        }),
+    ];
+    if rows.iter().any(|t| t.rapier.adapted.is_some()) {
+        let range_mm = |b: [f64; 2]| (b[1] - b[0]) * 1e3;
+        let (lh, sl) = (range_mm(bounds.leg_height_m), range_mm(bounds.stride_m));
+        let adapted = |t: &TerrainAgreement, pick: fn(&AdaptedGait) -> f64, range: f64| {
+            let (r, m) = (t.rapier.adapted?, t.mujoco.adapted?);
+            Some(100.0 * (pick(&m) - pick(&r)) / range)
+        };
+        v.push(criterion(
+            rows,
+            "adapted leg height",
+            ADAPTED_LIMIT_PCT,
+            |t| adapted(t, |a| a.leg_height_mm, lh),
+        ));
+        v.push(criterion(rows, "adapted stride", ADAPTED_LIMIT_PCT, |t| {
+            adapted(t, |a| a.stride_mm, sl)
+        }));
+    }
+    v
+}
+
+/// Whether the report's findings hold on one engine: `pick` chooses its figures, `order` is
+/// its ordering of the terrains by resistance.
+fn holds_on(
+    rows: &[TerrainAgreement],
+    pick: fn(&TerrainAgreement) -> &EngineFigures,
+    order: &[String],
+) -> Vec<bool> {
+    let rank = |name: &str| order.iter().position(|n| n == name);
+    let sinkage = |name: &str| {
+        rows.iter()
+            .find(|t| t.terrain == name)
+            .and_then(|t| pick(t).sinkage_nm)
+    };
+    vec![
+        matches!(
+            (rank("concrete"), rank("carpet"), rank("mulch")),
+            (Some(a), Some(b), Some(c)) if a < b && b < c
+        ),
+        matches!((sinkage("mulch"), sinkage("concrete")), (Some(m), Some(c)) if m > c),
+        !rows.is_empty()
+            && rows
+                .iter()
+                .all(|t| pick(t).adapted.is_some_and(|a| a.percent_cot < 100.0)),
+    ]
+}
+
+fn findings(rows: &[TerrainAgreement], order: &[Vec<String>; 2]) -> Vec<Finding> {
+    let rapier = holds_on(rows, |t| &t.rapier, &order[0]);
+    let mujoco = holds_on(rows, |t| &t.mujoco, &order[1]);
+    let mut claims = vec![
+        "resistance: concrete < carpet < mulch",
+        "sinkage: mulch > concrete",
+    ];
+    if rows.iter().any(|t| t.rapier.adapted.is_some()) {
+        claims.push("adapt --objective cot lowers c_T on every terrain (%c_T < 100)");
+    }
+    claims
+        .into_iter()
+        .enumerate()
+        .map(|(i, claim)| Finding {
+            claim: claim.to_string(),
+            rapier: rapier[i],
+            mujoco: mujoco[i],
+        })
+        .collect()
 }
 
 fn order_by_resistance(
@@ -227,10 +358,13 @@ pub fn agreement(
         order_by_resistance(&terrains, |r| &r.rapier),
         order_by_resistance(&terrains, |r| &r.mujoco),
     ];
+    let robot = terrastride_gait::robot::RobotDescription::phantomx();
     Ok(AgreementReport {
         seed: spec.seed,
         params: spec.params,
         duration_s: spec.duration_s,
+        criteria: criteria(&terrains, &GaitBounds::for_robot(&robot)),
+        findings: findings(&terrains, &resistance_order),
         terrains,
         resistance_order,
     })

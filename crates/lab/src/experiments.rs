@@ -355,7 +355,7 @@ pub fn characterise_report(
 }
 
 /// [`characterise_report`] for trials walked on `terrain`.
-fn report_on(
+pub(crate) fn report_on(
     terrain: &Terrain,
     seed: u64,
     spec: &CharacteriseSpec,
@@ -554,7 +554,6 @@ pub fn optimum_on_terrain(
 ) -> Result<OptimumReport, LabError> {
     use rayon::prelude::*;
     let sim = sim.into();
-    let seed = sim.seed;
     use std::sync::atomic::{AtomicUsize, Ordering};
     let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
     let grid = optimum_grid(&bounds, frequency_hz);
@@ -567,6 +566,26 @@ pub fn optimum_on_terrain(
         Ok(optimum_point(&r))
     };
     let mut failed = Vec::new();
+    let points = keep_walked(grid.par_iter().map(walk).collect(), &mut failed)?;
+    optimum_after_grid(terrain, sim, frequency_hz, points, failed, &walk, &|n| {
+        total.store(grid.len() + n, Ordering::Relaxed)
+    })
+}
+
+/// The optimum search once its grid is walked (`points` walked, `failed` not, both in grid
+/// order): the refinement around the grid's best, each gait through `walk` (in parallel),
+/// and the report. `refinements(n)` learns how many gaits the refinement walks.
+pub(crate) fn optimum_after_grid(
+    terrain: &Terrain,
+    sim: Simulator,
+    frequency_hz: f64,
+    mut points: Vec<OptimumPoint>,
+    mut failed: Vec<FailedGait>,
+    walk: &(dyn Fn(&GaitParams) -> Result<OptimumPoint, LabError> + Sync),
+    refinements: &dyn Fn(usize),
+) -> Result<OptimumReport, LabError> {
+    use rayon::prelude::*;
+    let bounds = GaitBounds::for_robot(&RobotDescription::phantomx());
     let no_progress = |failed: &[FailedGait]| LabError::Spec {
         field: "optimum",
         reason: match failed.first() {
@@ -578,7 +597,6 @@ pub fn optimum_on_terrain(
             None => "no gait of the search moved the robot forward".into(),
         },
     };
-    let mut points = keep_walked(grid.par_iter().map(walk).collect(), &mut failed)?;
     let best = best_point(&points).ok_or_else(|| no_progress(&failed))?;
     let refine = optimum_refinement(
         &bounds,
@@ -588,17 +606,34 @@ pub fn optimum_on_terrain(
             frequency_hz,
         },
     );
-    total.store(grid.len() + refine.len(), Ordering::Relaxed);
+    refinements(refine.len());
     let more = keep_walked(refine.par_iter().map(walk).collect(), &mut failed)?;
     points.extend(more);
     let best = best_point(&points).ok_or_else(|| no_progress(&failed))?;
     Ok(OptimumReport {
         terrain: terrain.name.clone(),
-        seed,
+        seed: sim.seed,
         points,
         best,
         failed,
     })
+}
+
+/// A gait of the optimum search whose walk failed, or `e` itself when the failure is not the
+/// gait's.
+pub(crate) fn failed_gait(e: LabError) -> Result<FailedGait, LabError> {
+    match &e {
+        LabError::GaitWalk {
+            leg_height_mm,
+            stride_mm,
+            ..
+        } => Ok(FailedGait {
+            leg_height_mm: *leg_height_mm,
+            stride_mm: *stride_mm,
+            reason: terrastride_gait::error::chain(&e),
+        }),
+        _ => Err(e),
+    }
 }
 
 /// The points of the gaits that walked; a gait whose walk failed goes to `failed` with its
@@ -611,18 +646,7 @@ fn keep_walked(
     for r in results {
         match r {
             Ok(p) => points.push(p),
-            Err(e) => match &e {
-                LabError::GaitWalk {
-                    leg_height_mm,
-                    stride_mm,
-                    ..
-                } => failed.push(FailedGait {
-                    leg_height_mm: *leg_height_mm,
-                    stride_mm: *stride_mm,
-                    reason: terrastride_gait::error::chain(&e),
-                }),
-                _ => return Err(e),
-            },
+            Err(e) => failed.push(failed_gait(e)?),
         }
     }
     Ok(points)

@@ -17,6 +17,7 @@
 //! | [`csv_log`] | a trial's telemetry and goals as a long-format CSV log |
 //! | [`record`] | MCAP logs and live Foxglove streams of any trial, and their bit-for-bit replay |
 //! | [`reproduce`], [`report`], [`figures`] | the paper's experiments in one run, its report and figures |
+//! | [`split`] | `characterise` and `optimum` split into parts across machines, and merged |
 //! | `emulated` | (unix) the simulated robot behind the Dynamixel emulator's bus |
 //!
 //! ```no_run
@@ -44,6 +45,7 @@ pub mod report;
 pub mod reproduce;
 pub mod robot;
 pub mod sim;
+pub mod split;
 pub mod trial;
 pub mod walk;
 

@@ -254,9 +254,14 @@ impl Shard {
     pub fn jobs(self, plan: &[JobId]) -> Vec<JobId> {
         plan.iter()
             .enumerate()
-            .filter(|(i, _)| i % self.count == self.index - 1)
+            .filter(|&(i, _)| self.takes(i))
             .map(|(_, j)| *j)
             .collect()
+    }
+
+    /// Whether job `i` of a plan (from 0) is this part's: every `count`-th from `index − 1`.
+    pub fn takes(self, i: usize) -> bool {
+        i % self.count == self.index - 1
     }
 }
 
@@ -461,46 +466,63 @@ pub enum MergeError {
 /// Join the parts of one run into its results: the same, field for field, as [`run`] of the
 /// whole; its wall time is the longest part's (as when the parts run side by side).
 pub fn merge(parts: Vec<ShardResults>) -> Result<ReproduceResults, MergeError> {
+    let first = parts.first().ok_or(MergeError::Empty)?;
+    let spec = first.spec.clone();
+    let plan = plan(&spec);
+    check_parts(
+        &parts,
+        |p| p.shard,
+        |a, b| a.spec == b.spec,
+        |p| p.outputs.iter().map(JobOutput::id).collect::<Vec<_>>() == p.shard.jobs(&plan),
+    )?;
+    let wall_s = parts.iter().map(|p| p.wall_s).fold(0.0, f64::max);
+    let outputs = parts.into_iter().flat_map(|p| p.outputs).collect();
+    Ok(assemble(&spec, outputs, wall_s)?)
+}
+
+/// Check that `parts` are the parts of one run, each once, all of them: `same_run` compares
+/// two parts' specifications, `right_jobs` whether a part holds the jobs of its place in the
+/// split.
+pub(crate) fn check_parts<P>(
+    parts: &[P],
+    shard: impl Fn(&P) -> Shard,
+    same_run: impl Fn(&P, &P) -> bool,
+    right_jobs: impl Fn(&P) -> bool,
+) -> Result<(), MergeError> {
     let name = |s: &Shard| format!("{}/{}", s.index, s.count);
     let first = parts.first().ok_or(MergeError::Empty)?;
-    let (spec, count) = (first.spec.clone(), first.shard.count);
-    let plan = plan(&spec);
+    let count = shard(first).count;
     let mut seen = vec![false; count];
-    for p in &parts {
-        if p.spec != spec {
+    for p in parts {
+        let s = shard(p);
+        if !same_run(first, p) {
             return Err(MergeError::OtherRun {
-                a: name(&first.shard),
-                b: name(&p.shard),
+                a: name(&shard(first)),
+                b: name(&s),
             });
         }
-        if p.shard.count != count {
+        if s.count != count {
             return Err(MergeError::OtherSplit {
-                a: name(&first.shard),
-                b: name(&p.shard),
+                a: name(&shard(first)),
+                b: name(&s),
             });
         }
-        let k = p.shard.index;
-        if k == 0 || k > count {
-            return Err(MergeError::WrongJobs(name(&p.shard)));
+        if s.index == 0 || s.index > count || !right_jobs(p) {
+            return Err(MergeError::WrongJobs(name(&s)));
         }
-        if std::mem::replace(&mut seen[k - 1], true) {
-            return Err(MergeError::Twice(name(&p.shard)));
-        }
-        let ids: Vec<JobId> = p.outputs.iter().map(JobOutput::id).collect();
-        if ids != p.shard.jobs(&plan) {
-            return Err(MergeError::WrongJobs(name(&p.shard)));
+        if std::mem::replace(&mut seen[s.index - 1], true) {
+            return Err(MergeError::Twice(name(&s)));
         }
     }
     let missing: Vec<String> = (1..=count)
         .filter(|k| !seen[k - 1])
         .map(|k| format!("{k}/{count}"))
         .collect();
-    if !missing.is_empty() {
-        return Err(MergeError::Missing(missing));
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(MergeError::Missing(missing))
     }
-    let wall_s = parts.iter().map(|p| p.wall_s).fold(0.0, f64::max);
-    let outputs = parts.into_iter().flat_map(|p| p.outputs).collect();
-    Ok(assemble(&spec, outputs, wall_s)?)
 }
 
 /// Run `jobs` of `spec` on rayon's pool; their outputs in the order of `jobs`.

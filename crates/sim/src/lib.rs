@@ -1,8 +1,10 @@
 //! # terrastride-sim
 //!
-//! The physics plant of terrastride: a hexapod on rapier3d (f64, reduced-coordinate
-//! multibody, no colliders) driven by our AX-12A servo model, standing on our foot–terrain
-//! contact law, reporting telemetry the way a Dynamixel bus does, plus ground truth.
+//! The physics plant of terrastride: a hexapod driven by our AX-12A servo model, standing on
+//! our foot–terrain contact law, reporting telemetry the way a Dynamixel bus does, plus ground
+//! truth. Its articulated body is integrated by rapier3d (f64, reduced-coordinate multibody,
+//! no colliders; the default) or, with the cargo feature `mujoco`, by MuJoCo
+//! ([`engine`]); everything else is the same code on both.
 //!
 //! | module | what |
 //! | --- | --- |

@@ -167,14 +167,18 @@ fn builtin_text(name: &str) -> Option<&'static str> {
     }
 }
 
+/// The TOML text of the built-in terrain `name`, which [`Terrain::builtin`] parses.
+pub fn builtin_toml(name: &str) -> Result<&'static str, TerrainError> {
+    builtin_text(name).ok_or_else(|| TerrainError::UnknownBuiltin {
+        name: name.to_string(),
+        known: BUILTIN_NAMES.join(", "),
+    })
+}
+
 impl Terrain {
     /// A built-in terrain by name (`concrete`, `carpet`, `grass`, `mulch`).
     pub fn builtin(name: &str) -> Result<Terrain, TerrainError> {
-        let text = builtin_text(name).ok_or_else(|| TerrainError::UnknownBuiltin {
-            name: name.to_string(),
-            known: BUILTIN_NAMES.join(", "),
-        })?;
-        Terrain::from_toml_str(text, &format!("builtin:{name}"))
+        Terrain::from_toml_str(builtin_toml(name)?, &format!("builtin:{name}"))
     }
 
     /// Load a terrain file.
