@@ -3,6 +3,7 @@
 use std::io::Write;
 
 use anyhow::bail;
+use terrastride_core::characteristics::Characteristic;
 use terrastride_lab::adapt::{AdaptSpec, ObjectiveKind};
 use terrastride_lab::engines::{AgreementReport, AgreementSpec, EngineFigures, agreement};
 use terrastride_lab::sim::Engine;
@@ -93,6 +94,10 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("—".into(), |x| format!("{x:.digits$}"))
 }
 
+fn pct_abs(v: Option<f64>) -> String {
+    v.map_or("—".into(), |x| format!("{x:.1} %"))
+}
+
 fn pct(v: Option<f64>) -> String {
     v.map_or("—".into(), |x| format!("{x:+.1} %"))
 }
@@ -141,6 +146,22 @@ fn print_report(out: &mut impl Write, r: &AgreementReport) -> std::io::Result<()
             pct(t.relative_pct(|f| f.resistance_nm)),
             pct(t.relative_pct(|f| f.slippage_per_nm)),
             pct(t.relative_pct(|f| f.sinkage_nm)),
+        )?;
+    }
+    writeln!(
+        out,
+        "\nper cycle, median over the cycles of |Δ| (the cycles themselves: --json, per_cycle)"
+    )?;
+    for t in &r.terrains {
+        let m = |c| pct_abs(t.per_cycle_median_pct(c));
+        writeln!(
+            out,
+            "  {:<9} slippage {:>8}  sinkage {:>8}  resistance {:>8}  ({} cycles)",
+            t.terrain,
+            m(Characteristic::Slippage),
+            m(Characteristic::Sinkage),
+            m(Characteristic::Resistance),
+            t.rapier.per_cycle.len().min(t.mujoco.per_cycle.len())
         )?;
     }
     let any_adapted = r.terrains.iter().any(|t| t.rapier.adapted.is_some());

@@ -36,7 +36,10 @@ fn a_characterisation_in_parts_merges_into_the_whole_report() {
         let mut args = sweep.to_vec();
         args.extend(["--shard", k, "--out", d]);
         let said = ok(&args);
-        assert!(said.contains("2 gaits") && said.contains("terrastride merge"), "{said}");
+        assert!(
+            said.contains("2 gaits") && said.contains("terrastride merge"),
+            "{said}"
+        );
     }
     for json in [false, true] {
         let mut whole = sweep.to_vec();
@@ -52,7 +55,13 @@ fn a_characterisation_in_parts_merges_into_the_whole_report() {
 #[test]
 fn a_split_run_refuses_what_cannot_be_split_or_merged() {
     let o = terrastride(&[
-        "optimum", "--terrain", "concrete", "--shard", "3/2", "--out", "x",
+        "optimum",
+        "--terrain",
+        "concrete",
+        "--shard",
+        "3/2",
+        "--out",
+        "x",
     ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("is not K/N"));

@@ -7,6 +7,7 @@
 //! integrating the same mechanism.
 
 use serde::Serialize;
+use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_sim::engine::Engine;
 use terrastride_sim::terrain::Terrain;
@@ -78,6 +79,17 @@ pub struct EngineFigures {
     pub real_time_factor: f64,
     /// The adapted gait's leg height and stride, mm, and whether the filter converged.
     pub adapted: Option<AdaptedGait>,
+    /// The robot's characteristics cycle by cycle (`None` where a cycle has no value).
+    pub per_cycle: Vec<CycleValues>,
+}
+
+/// One cycle's robot characteristics, the estimates' values.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CycleValues {
+    /// Reference cycle.
+    pub cycle: i64,
+    /// Slippage, 1/(N·m), sinkage and resistance, N·m.
+    pub values: PerCharacteristic<Option<f64>>,
 }
 
 /// Where `adapt` ended.
@@ -107,6 +119,31 @@ pub struct TerrainAgreement {
 }
 
 impl TerrainAgreement {
+    /// The median over the cycles both engines measured of `|m − r| / |r|`, %, for
+    /// characteristic `c` (`None` without such a cycle).
+    pub fn per_cycle_median_pct(&self, c: Characteristic) -> Option<f64> {
+        let mut d: Vec<f64> = self
+            .rapier
+            .per_cycle
+            .iter()
+            .filter_map(|r| {
+                let m = self.mujoco.per_cycle.iter().find(|m| m.cycle == r.cycle)?;
+                let (a, b) = ((*r.values.get(c))?, (*m.values.get(c))?);
+                (a != 0.0).then(|| 100.0 * ((b - a) / a).abs())
+            })
+            .collect();
+        if d.is_empty() {
+            return None;
+        }
+        d.sort_by(f64::total_cmp);
+        let n = d.len();
+        Some(if n % 2 == 1 {
+            d[n / 2]
+        } else {
+            0.5 * (d[n / 2 - 1] + d[n / 2])
+        })
+    }
+
     /// MuJoCo's `f` relative to rapier's, %: `100 (m − r) / |r|` (`None` when either is
     /// missing or rapier's is 0).
     pub fn relative_pct(&self, f: impl Fn(&EngineFigures) -> Option<f64>) -> Option<f64> {
@@ -186,6 +223,16 @@ fn figures(w: &WalkReport) -> EngineFigures {
         cycles: w.cycles.len(),
         real_time_factor: w.real_time_factor,
         adapted: None,
+        per_cycle: w
+            .cycles
+            .iter()
+            .map(|c| CycleValues {
+                cycle: c.characteristics.cycle,
+                values: PerCharacteristic::from_fn(|k| {
+                    c.characteristics.robot.get(k).as_ref().map(|e| e.value)
+                }),
+            })
+            .collect(),
     }
 }
 

@@ -5,6 +5,7 @@
 //! bounds' range.
 #![cfg(feature = "mujoco")]
 
+use terrastride_core::characteristics::Characteristic;
 use terrastride_lab::engines::{ADAPTED_LIMIT_PCT, AgreementSpec, WALK_LIMIT_PCT, agreement};
 
 #[test]
@@ -41,6 +42,11 @@ fn both_engines_agree_on_every_built_in_terrain_and_on_the_adapted_gait() {
         let (a, b) = (t.rapier.adapted.unwrap(), t.mujoco.adapted.unwrap());
         assert!(a.converged && b.converged, "{}", t.terrain);
         assert!(100.0 * (a.leg_height_mm - b.leg_height_mm).abs() / 30.0 <= 10.0);
+        // Cycle by cycle, the resistance and the slippage of the same cycle agree too.
+        for c in [Characteristic::Resistance, Characteristic::Slippage] {
+            let d = t.per_cycle_median_pct(c).unwrap();
+            assert!(d < 10.0, "{} {c:?}: {d} %", t.terrain);
+        }
         assert_eq!(t.rapier.engine.name(), "rapier");
         assert_eq!(t.mujoco.engine.name(), "mujoco");
     }

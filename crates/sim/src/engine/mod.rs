@@ -9,8 +9,8 @@
 //! body's pose and twist. So two engines see the same robot, the same servo torques and the
 //! same contact forces, and only the integration of the articulated body differs.
 //!
-//! Both engines build the same mechanism from the robot description ([`LinkInertias`],
-//! [`Stance`]): a free-floating body (uniform box) and per leg a coxa, femur and tibia on
+//! Both engines build the same mechanism from the robot description (`LinkInertias`,
+//! `Stance`): a free-floating body (uniform box) and per leg a coxa, femur and tibia on
 //! revolute joints, each link's frame aligned with the body's at zero joint angles and its
 //! principal inertia frame turned by the leg's mount yaw. Per joint DoF: the servo's reflected
 //! rotor inertia (armature), its back-EMF slope plus bearing damping and its gear friction.
