@@ -879,6 +879,10 @@ pub struct ReproduceArgs {
     shard: Option<String>,
     #[command(flatten)]
     engine: EngineArgs,
+    /// In a build with MuJoCo, skip the report's two-engine section (the `engines` command's
+    /// walks and adaptation on both engines, about a minute on two cores).
+    #[arg(long)]
+    no_engines: bool,
 }
 
 /// `merge`: the parts of a split `reproduce`, `characterise` or `optimum` run into its report.
@@ -1055,8 +1059,16 @@ pub fn reproduce(args: &ReproduceArgs) -> anyhow::Result<()> {
             "jobs",
         );
     }
-    let results = terrastride_lab::reproduce::run(&spec, &on_progress)?;
+    let mut results = terrastride_lab::reproduce::run(&spec, &on_progress)?;
     b.finish_and_clear();
+    if Engine::Mujoco.is_available() && !args.no_engines {
+        let b = bar(1, "both engines {bar:40} {pos}/{len} runs, eta {eta}");
+        results.engines = Some(terrastride_lab::engines::agreement(
+            &terrastride_lab::engines::AgreementSpec::default(),
+            &follow(&b),
+        )?);
+        b.finish_and_clear();
+    }
     write_report_and_summary(&results, &args.out)
 }
 

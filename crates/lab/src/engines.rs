@@ -6,7 +6,7 @@
 //! articulated dynamics differ ([`terrastride_sim::engine`]), so a difference here is one of
 //! integrating the same mechanism.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_sim::engine::Engine;
@@ -55,7 +55,7 @@ impl Default for AgreementSpec {
 }
 
 /// One engine's figures on one terrain.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EngineFigures {
     /// The engine.
     pub engine: Engine,
@@ -84,7 +84,7 @@ pub struct EngineFigures {
 }
 
 /// One cycle's robot characteristics, the estimates' values.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CycleValues {
     /// Reference cycle.
     pub cycle: i64,
@@ -93,7 +93,7 @@ pub struct CycleValues {
 }
 
 /// Where `adapt` ended.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdaptedGait {
     /// Leg height of the adapted window, mm.
     pub leg_height_mm: f64,
@@ -108,7 +108,7 @@ pub struct AdaptedGait {
 }
 
 /// Both engines on one terrain.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TerrainAgreement {
     /// The terrain.
     pub terrain: String,
@@ -153,7 +153,7 @@ impl TerrainAgreement {
 }
 
 /// The comparison and what holds on both engines.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AgreementReport {
     /// Seed.
     pub seed: u64,
@@ -172,7 +172,7 @@ pub struct AgreementReport {
 }
 
 /// One cross-engine criterion: the largest difference over the terrains against its limit.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Criterion {
     /// What is compared.
     pub quantity: String,
@@ -188,7 +188,7 @@ pub struct Criterion {
 }
 
 /// A finding of the report and whether it holds on each engine.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Finding {
     /// The claim.
     pub claim: String,

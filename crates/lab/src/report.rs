@@ -13,10 +13,12 @@ use std::path::{Path, PathBuf};
 
 use terrastride_core::characteristics::Characteristic;
 
+use terrastride_sim::engine::Engine;
 use terrastride_sim::hexapod::SimConfig;
 use terrastride_sim::terrain::Terrain;
 
 use crate::adapt::{AdaptReport, ObjectiveKind};
+use crate::engines::{AgreementReport, EngineFigures};
 use crate::experiments::{CharacteriseReport, Sweep, TerrainClass, Trend};
 use crate::figures::{Figure, Panel, Series, SeriesKind};
 use crate::reproduce::ReproduceResults;
@@ -235,7 +237,11 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
     let sim = SimConfig::default();
     let tele = sim.telemetry;
     b.push(Block::Para(format!(
-        "Williamson, Kottege & Moghadam, ACRA 2016, §4–5, on the built-in simulator (rapier3d multibody, {:.1} ms step, AX-12A servo model, telemetry at {:.0} Hz per servo with {:.0} % drops and a {:.0} ms gap every {:.0} s). Terrains: {}. Adaptation trials: seeds {:?}, both objectives; initial gait L_H {:.0} mm, S_L {:.0} mm at {:.1} Hz; windows of {} (initial) and {} (adapted) cycles; {}–{} adaptation cycles. Simulated {:.0} s in {:.0} s of wall-clock time.",
+        "Williamson, Kottege & Moghadam, ACRA 2016, §4–5, on the built-in simulator ({}, {:.1} ms step, AX-12A servo model, telemetry at {:.0} Hz per servo with {:.0} % drops and a {:.0} ms gap every {:.0} s). Terrains: {}. Adaptation trials: seeds {:?}, both objectives; initial gait L_H {:.0} mm, S_L {:.0} mm at {:.1} Hz; windows of {} (initial) and {} (adapted) cycles; {}–{} adaptation cycles. Simulated {:.0} s in {:.0} s of wall-clock time.",
+        match s.engine {
+            Engine::Rapier => "the articulated body on rapier3d, one multibody",
+            Engine::Mujoco => "the articulated body on MuJoCo",
+        },
         sim.dt_s * 1e3,
         tele.rate_hz,
         tele.drop_probability * 100.0,
@@ -513,6 +519,10 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         ));
     }
 
+    if let Some(e) = &results.engines {
+        b.extend(engines_blocks(e));
+    }
+
     // Figures.
     let figs = figures(results);
     b.push(Block::Heading(2, "Figures".into()));
@@ -520,6 +530,114 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
         b.push(Block::Figure(f.name.clone(), f.caption.clone()));
     }
     (b, figs)
+}
+
+/// The report's section on both engines side by side: the walks' figures with MuJoCo's
+/// difference, the criteria and which findings hold on both.
+pub fn engines_blocks(e: &AgreementReport) -> Vec<Block> {
+    let mut b = Vec::new();
+    b.push(Block::Heading(
+        2,
+        "Two physics engines: rapier and MuJoCo".into(),
+    ));
+    b.push(Block::Para(format!(
+        "The same gait (L_H {:.0} mm, S_L {:.0} mm, {:.1} Hz) walked for {:.0} s on every terrain with seed {} on both engines, and `adapt --objective cot` on each. Both share the robot, the servos, the electrical model and the foot–terrain law; only the articulated dynamics differ. Δ: MuJoCo relative to rapier.",
+        e.params.leg_height_m * 1e3,
+        e.params.stride_m * 1e3,
+        e.params.frequency_hz,
+        e.duration_s,
+        e.seed
+    )));
+    let opt = |v: Option<f64>, d: usize| v.map_or("—".into(), |x| format!("{x:.d$}"));
+    let pct = |v: Option<f64>| v.map_or("—".into(), |x| format!("{x:+.1} %"));
+    let adapted = |f: &EngineFigures| {
+        f.adapted.map_or("—".into(), |a| {
+            format!("{:.1} / {:.1}", a.leg_height_mm, a.stride_mm)
+        })
+    };
+    let mut rows = Vec::new();
+    for t in &e.terrains {
+        for f in [&t.rapier, &t.mujoco] {
+            rows.push(vec![
+                t.terrain.clone(),
+                f.engine.name().into(),
+                format!("{:.3}", f.distance_m),
+                opt(f.mean_current_a, 3),
+                opt(f.cost_of_transport, 3),
+                opt(f.resistance_nm, 4),
+                opt(f.slippage_per_nm, 2),
+                opt(f.sinkage_nm, 4),
+                adapted(f),
+            ]);
+        }
+        rows.push(vec![
+            String::new(),
+            "Δ".into(),
+            pct(t.relative_pct(|f| Some(f.distance_m))),
+            pct(t.relative_pct(|f| f.mean_current_a)),
+            pct(t.relative_pct(|f| f.cost_of_transport)),
+            pct(t.relative_pct(|f| f.resistance_nm)),
+            pct(t.relative_pct(|f| f.slippage_per_nm)),
+            pct(t.relative_pct(|f| f.sinkage_nm)),
+            String::new(),
+        ]);
+    }
+    b.push(Block::Table(
+        [
+            "terrain",
+            "engine",
+            "distance m",
+            "current A",
+            "c_T",
+            "resistance N·m",
+            "slippage 1/(N·m)",
+            "sinkage N·m",
+            "adapted L_H / S_L mm",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+    ));
+    let mut items: Vec<String> = e
+        .criteria
+        .iter()
+        .map(|c| {
+            format!(
+                "{}: worst {} against a limit of {:.0} % — {}.",
+                c.quantity,
+                match (&c.worst_pct, &c.worst_terrain) {
+                    (Some(w), Some(t)) => format!("{w:.1} % ({t})"),
+                    _ => "no figure".into(),
+                },
+                c.limit_pct,
+                if c.met { "met" } else { "**not met**" }
+            )
+        })
+        .collect();
+    items.push(format!(
+        "Terrains by resistance: rapier {}; MuJoCo {} ({}).",
+        e.resistance_order[0].join(" < "),
+        e.resistance_order[1].join(" < "),
+        if e.same_resistance_order() {
+            "the same order"
+        } else {
+            "**a different order**"
+        }
+    ));
+    for f in &e.findings {
+        items.push(format!(
+            "{}: {}.",
+            f.claim,
+            match (f.rapier, f.mujoco) {
+                (true, true) => "holds on both",
+                (true, false) => "holds on rapier, **not on MuJoCo**",
+                (false, true) => "holds on MuJoCo, **not on rapier**",
+                (false, false) => "holds on neither",
+            }
+        ));
+    }
+    b.push(Block::List(items));
+    b
 }
 
 /// What the characterisation found, beside the paper's Table 2: which trends agree, which do

@@ -112,6 +112,10 @@ pub struct ReproduceResults {
     pub wall_s: f64,
     /// Simulated time, s.
     pub simulated_s: f64,
+    /// Both engines side by side ([`crate::engines::agreement`]), in a build that has MuJoCo
+    /// (attached by the caller after the run; a merged run has none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engines: Option<crate::engines::AgreementReport>,
 }
 
 /// Progress of a run.
@@ -755,5 +759,6 @@ pub fn assemble(
         change_course,
         wall_s,
         simulated_s,
+        engines: None,
     })
 }

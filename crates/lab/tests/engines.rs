@@ -59,4 +59,10 @@ fn both_engines_agree_on_every_built_in_terrain_and_on_the_adapted_gait() {
         assert!(f.rapier && f.mujoco, "{f:?}");
     }
     assert_eq!(r.findings.len(), 3);
+    // The reproduce report's section says the same.
+    let md = terrastride_lab::report::to_markdown(&terrastride_lab::report::engines_blocks(&r));
+    assert!(md.contains("| carpet | mujoco |"), "{md}");
+    assert_eq!(md.matches("— met.").count(), 4, "{md}");
+    assert_eq!(md.matches("holds on both").count(), 3, "{md}");
+    assert!(md.contains("(the same order)"), "{md}");
 }

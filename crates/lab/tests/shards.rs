@@ -77,6 +77,14 @@ fn three_parts_merged_are_the_whole_run() {
         md.contains("On concrete, the walk at L_H 50.0 mm, S_L 78.2 mm failed and is left out of the search: the robot tipped over."),
         "{md}"
     );
+    // The report names the engine the run walked on.
+    assert!(md.contains("the articulated body on rapier3d"), "{md}");
+    with_failure.spec.engine = terrastride_lab::sim::Engine::Mujoco;
+    let md = terrastride_lab::report::to_markdown(&terrastride_lab::report::build(&with_failure).0);
+    assert!(
+        md.contains("the articulated body on MuJoCo") && !md.contains("rapier3d"),
+        "{md}"
+    );
 
     // Parts that do not make one run.
     let missing = merge(parts[..2].to_vec()).unwrap_err();
