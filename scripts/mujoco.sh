@@ -7,11 +7,13 @@
 #   . target/mujoco/env.sh       # sets MUJOCO_DYNAMIC_LINK_DIR and LD_LIBRARY_PATH
 #   cargo build --release --features mujoco
 #
-# Needs python3 with pip; the default build needs none of this.
+# Needs python3 with pip, on Linux; the default build needs none of this.
 set -euo pipefail
+# A destination given is taken from where the script was called; the default, in the project.
+dest_arg=${1:+$(realpath -m "$1")}
 cd "$(dirname "$0")/.."
 version=3.17.0
-dest=$(realpath -m "${1:-target/mujoco}")
+dest=${dest_arg:-$(realpath -m target/mujoco)}
 lib="$dest/lib"
 if [ -e "$lib/libmujoco.so.$version" ]; then
   echo "MuJoCo $version already in $lib"
@@ -26,6 +28,8 @@ import sys, zipfile, pathlib
 wheel, lib, version = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3]
 name = f"mujoco/libmujoco.so.{version}"
 with zipfile.ZipFile(wheel) as z:
+    if name not in z.namelist():
+        sys.exit(f"{wheel} holds no {name}: this script knows the Linux wheels only")
     (lib / pathlib.Path(name).name).write_bytes(z.read(name))
 PY
   rm -rf "$dest/wheel"

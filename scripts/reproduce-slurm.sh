@@ -8,8 +8,10 @@
 # Each part writes parts/shard-K-of-N.json; the merge writes reproduce-report/ (for
 # `characterise` and `optimum`: parts/report.txt). Set TERRASTRIDE to the binary (default:
 # target/release/terrastride, built beforehand with `cargo build --release` on a node that
-# shares this directory), and TERRASTRIDE_RUN to split another command, with its options:
-#   TERRASTRIDE_RUN="characterise --terrain mulch" sbatch --export=ALL --array=1-8 …
+# shares this directory), and TERRASTRIDE_RUN to split another command, with its options
+# (split at spaces), for the parts and the merge alike:
+#   export TERRASTRIDE_RUN="characterise --terrain mulch"
+#   sbatch --export=ALL --array=1-8 …; sbatch --export=ALL --dependency=… … merge
 #SBATCH --job-name=terrastride-reproduce
 #SBATCH --cpus-per-task=2
 #SBATCH --mem=2G

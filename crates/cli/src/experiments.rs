@@ -980,14 +980,19 @@ fn merge_split(parts: Vec<SplitPart>, json: bool) -> anyhow::Result<()> {
         run.seed,
         run.engine
     );
-    if !run.engine.is_available() {
+    let optimum = matches!(run.command, SplitCommand::Optimum { .. });
+    if optimum && !run.engine.is_available() {
         bail!(
             "merge: the parts ran on {}, which this build has no engine for; build with \
              `--features mujoco` (README, \"A second physics engine\")",
             run.engine
         );
     }
-    let b = bar(4, "refining {bar:40} {pos}/{len} gaits, eta {eta}");
+    let b = if optimum {
+        bar(4, "refining {bar:40} {pos}/{len} gaits, eta {eta}")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     let report = terrastride_lab::split::merge(parts, &follow(&b))?;
     b.finish_and_clear();
     let mut out = std::io::stdout().lock();

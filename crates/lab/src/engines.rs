@@ -163,7 +163,8 @@ pub struct AgreementReport {
     pub duration_s: f64,
     /// Per terrain.
     pub terrains: Vec<TerrainAgreement>,
-    /// Terrains by mean resistance, least first, on rapier and on MuJoCo.
+    /// Terrains by mean resistance, least first, on rapier and on MuJoCo (a terrain without a
+    /// resistance is left out).
     pub resistance_order: [Vec<String>; 2],
     /// The agreement criteria, each with its worst terrain.
     pub criteria: Vec<Criterion>,
@@ -183,7 +184,9 @@ pub struct Criterion {
     pub worst_terrain: Option<String>,
     /// The limit, %.
     pub limit_pct: f64,
-    /// `worst_pct ≤ limit_pct` (false when there is no figure).
+    /// Terrains without the figure on either engine (a criterion with any is not met).
+    pub missing: Vec<String>,
+    /// `worst_pct ≤ limit_pct` on every terrain (false when a terrain has no figure).
     pub met: bool,
 }
 
@@ -246,12 +249,18 @@ fn criterion(
         .iter()
         .filter_map(|t| Some((diff_pct(t)?.abs(), &t.terrain)))
         .max_by(|a, b| a.0.total_cmp(&b.0));
+    let missing: Vec<String> = rows
+        .iter()
+        .filter(|t| diff_pct(t).is_none())
+        .map(|t| t.terrain.clone())
+        .collect();
     Criterion {
         quantity: quantity.to_string(),
         worst_pct: worst.map(|w| w.0),
         worst_terrain: worst.map(|w| w.1.clone()),
         limit_pct,
-        met: worst.is_some_and(|w| w.0 <= limit_pct),
+        met: missing.is_empty() && worst.is_some_and(|w| w.0 <= limit_pct),
+        missing,
     }
 }
 
@@ -313,17 +322,28 @@ fn holds_on(
 fn findings(rows: &[TerrainAgreement], order: &[Vec<String>; 2]) -> Vec<Finding> {
     let rapier = holds_on(rows, |t| &t.rapier, &order[0]);
     let mujoco = holds_on(rows, |t| &t.mujoco, &order[1]);
-    let mut claims = vec![
-        "resistance: concrete < carpet < mulch",
-        "sinkage: mulch > concrete",
+    let compared = |names: &[&str]| names.iter().all(|n| rows.iter().any(|t| t.terrain == *n));
+    let adapted = !rows.is_empty() && rows.iter().all(|t| t.rapier.adapted.is_some());
+    // Each claim applies when the run has what it speaks of.
+    let claims = [
+        (
+            "resistance: concrete < carpet < mulch",
+            compared(&["concrete", "carpet", "mulch"]),
+        ),
+        (
+            "sinkage: mulch > concrete",
+            compared(&["concrete", "mulch"]),
+        ),
+        (
+            "adapt --objective cot lowers c_T on every terrain (%c_T < 100)",
+            adapted,
+        ),
     ];
-    if rows.iter().any(|t| t.rapier.adapted.is_some()) {
-        claims.push("adapt --objective cot lowers c_T on every terrain (%c_T < 100)");
-    }
     claims
         .into_iter()
         .enumerate()
-        .map(|(i, claim)| Finding {
+        .filter(|(_, (_, applies))| *applies)
+        .map(|(i, (claim, _))| Finding {
             claim: claim.to_string(),
             rapier: rapier[i],
             mujoco: mujoco[i],
@@ -335,9 +355,10 @@ fn order_by_resistance(
     rows: &[TerrainAgreement],
     pick: fn(&TerrainAgreement) -> &EngineFigures,
 ) -> Vec<String> {
+    // A terrain without a resistance has no place in the order.
     let mut v: Vec<(f64, String)> = rows
         .iter()
-        .map(|r| (pick(r).resistance_nm.unwrap_or(f64::NAN), r.terrain.clone()))
+        .filter_map(|r| Some((pick(r).resistance_nm?, r.terrain.clone())))
         .collect();
     v.sort_by(|a, b| a.0.total_cmp(&b.0));
     v.into_iter().map(|(_, n)| n).collect()

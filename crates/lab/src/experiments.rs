@@ -372,6 +372,7 @@ pub struct OptimumPoint {
     /// S_L, mm.
     pub stride_mm: f64,
     /// Measured c_T (Eq. 2).
+    #[serde(with = "crate::finite")]
     pub cost_of_transport: f64,
     /// Mean current, A.
     pub current_a: f64,

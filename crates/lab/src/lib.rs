@@ -39,6 +39,7 @@ pub mod emulated;
 pub mod engines;
 pub mod experiments;
 pub mod figures;
+pub mod finite;
 pub mod fixed;
 pub mod record;
 pub mod report;

@@ -610,7 +610,13 @@ pub fn engines_blocks(e: &AgreementReport) -> Vec<Block> {
                     _ => "no figure".into(),
                 },
                 c.limit_pct,
-                if c.met { "met" } else { "**not met**" }
+                if c.met {
+                    "met".to_string()
+                } else if c.missing.is_empty() {
+                    "**not met**".to_string()
+                } else {
+                    format!("**not met** (no figure on {})", c.missing.join(", "))
+                }
             )
         })
         .collect();

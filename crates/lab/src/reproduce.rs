@@ -263,9 +263,15 @@ impl Shard {
             .collect()
     }
 
-    /// Whether job `i` of a plan (from 0) is this part's: every `count`-th from `index − 1`.
+    /// Whether job `i` of a plan (from 0) is this part's: every `count`-th from `index − 1`
+    /// (none, for a shard that is not `K/N` with `1 ≤ K ≤ N`).
     pub fn takes(self, i: usize) -> bool {
-        i % self.count == self.index - 1
+        self.is_valid() && i % self.count == self.index - 1
+    }
+
+    /// Whether this is `K/N` with `1 ≤ K ≤ N`.
+    pub fn is_valid(self) -> bool {
+        self.index >= 1 && self.index <= self.count
     }
 }
 
@@ -484,6 +490,9 @@ pub fn merge(parts: Vec<ShardResults>) -> Result<ReproduceResults, MergeError> {
     Ok(assemble(&spec, outputs, wall_s)?)
 }
 
+/// The most parts a run may be split into.
+pub const MAX_SHARDS: usize = 100_000;
+
 /// Check that `parts` are the parts of one run, each once, all of them: `same_run` compares
 /// two parts' specifications, `right_jobs` whether a part holds the jobs of its place in the
 /// split.
@@ -496,6 +505,10 @@ pub(crate) fn check_parts<P>(
     let name = |s: &Shard| format!("{}/{}", s.index, s.count);
     let first = parts.first().ok_or(MergeError::Empty)?;
     let count = shard(first).count;
+    // A part's count is read from its file: refuse one no run could have.
+    if !shard(first).is_valid() || count > MAX_SHARDS {
+        return Err(MergeError::WrongJobs(name(&shard(first))));
+    }
     let mut seen = vec![false; count];
     for p in parts {
         let s = shard(p);

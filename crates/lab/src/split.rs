@@ -181,6 +181,15 @@ pub fn run_part(
 ) -> Result<SplitPart, LabError> {
     use rayon::prelude::*;
     use std::sync::atomic::{AtomicUsize, Ordering};
+    if !shard.is_valid() {
+        return Err(LabError::Spec {
+            field: "shard",
+            reason: format!(
+                "{}/{} is not K/N with 1 <= K <= N",
+                shard.index, shard.count
+            ),
+        });
+    }
     let wall0 = std::time::Instant::now();
     let terrain = run.terrain.load()?;
     let mine: Vec<(usize, GaitParams)> = run

@@ -204,6 +204,7 @@ pub struct WindowReport {
     /// Mean ground-truth speed, m/s.
     pub speed_mps: f64,
     /// Eq. 2 (infinite when the robot did not move forward).
+    #[serde(with = "crate::finite")]
     pub cost_of_transport: f64,
 }
 

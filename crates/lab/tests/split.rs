@@ -110,3 +110,36 @@ fn parts_that_do_not_make_one_run_are_refused() {
     assert!(matches!(e, MergeError::WrongJobs(_)), "{e}");
     assert!(merge(Vec::new(), &|_, _| {}).is_err());
 }
+
+#[test]
+fn a_part_with_a_gait_that_did_not_move_reads_back_and_merges() {
+    // An optimum's gait that did not move forward has an infinite c_T; its part must read
+    // back as written, and the merged search leave it out of the best.
+    let run = run_of(
+        SplitCommand::Optimum {
+            cycles: 2,
+            frequency_hz: 1.0,
+        },
+        "concrete",
+        1,
+    );
+    let mut p: Vec<SplitPart> = (1..=2)
+        .map(|k| run_part(&run, Shard { index: k, count: 2 }, &|_, _| {}).unwrap())
+        .collect();
+    let terrastride_lab::split::WalkOutcome::Walked(r) = &mut p[0].walks[0].1 else {
+        panic!("a failed walk");
+    };
+    r.window.cost_of_transport = f64::INFINITY;
+    let back: Vec<SplitPart> = p
+        .iter()
+        .map(|p| serde_json::from_str(&serde_json::to_string(p).unwrap()).unwrap())
+        .collect();
+    assert_eq!(back, p);
+    let SplitReport::Optimum(merged) = merge(back, &|_, _| {}).unwrap() else {
+        panic!("not an optimum search");
+    };
+    assert!(merged.points[0].cost_of_transport.is_infinite());
+    assert!(merged.best.cost_of_transport.is_finite());
+    let text = serde_json::to_string(&merged).unwrap();
+    assert!(text.contains(r#""cost_of_transport":"inf""#), "{text}");
+}

@@ -107,7 +107,8 @@ pub enum JointModel {
     /// are as in [`JointModel::Impulse`] (armature added to the coxa link's inertia about its
     /// axis, damping and gear friction explicit). Experimental: about half the multibody's
     /// cost per step; within 5 % of the converged reference at dt 1 ms with
-    /// [`SimConfig::pgs_iterations`] = 4, or at 0.5 ms.
+    /// [`SimConfig::pgs_iterations`] = 4, or at 0.5 ms, on concrete and mulch (on carpet the
+    /// coxa and tibia loads are 5.7 and 5.2 % off at 1 ms).
     LegMultibodies,
 }
 
@@ -210,7 +211,9 @@ impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             // 1 ms: within 5 % of the converged reference (0.125 ms) on distance, heading,
-            // joint loads and bus current (see BENCHMARKS.md, "Simulator").
+            // joint loads and bus current on concrete, grass and mulch; on carpet the femur and
+            // tibia loads are 8 and 18 % off, and its sinkage 19 % low (BENCHMARKS.md,
+            // "Simulator" and "A second engine").
             dt_s: 1e-3,
             solver_iterations: 1,
             pgs_iterations: 1,
