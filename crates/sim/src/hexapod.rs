@@ -41,7 +41,8 @@ use terrastride_gait::plant::{
 use terrastride_gait::robot::RobotDescription;
 
 use crate::contact::{FootContact, Ground};
-use crate::engine::{self, Dynamics, Engine, JointDissipation, Stance};
+pub use crate::engine::JointModel;
+use crate::engine::{self, Dynamics, Engine, JointDissipation, Stance, StepConfig};
 use crate::error::{SimError, UnstableContact};
 use crate::rng::Rng;
 use crate::servo::ServoModel;
@@ -88,28 +89,6 @@ impl TelemetryConfig {
             latency_s: 0.0,
         }
     }
-}
-
-/// How rapier represents the 18 leg joints.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum JointModel {
-    /// One reduced-coordinate multibody (24 DoF); armature, back-EMF damping and gear friction
-    /// are treated implicitly by the multibody solver (default, accurate).
-    Multibody,
-    /// Impulse (constraint) joints between free bodies: the armature is added to each child
-    /// link's inertia about its joint axis, damping and gear friction (regularised over
-    /// 0.05 rad/s) are explicit torques. Experimental: faster per step, less accurate.
-    Impulse,
-    /// One reduced-coordinate multibody per leg (root: the coxa link, free-floating; femur
-    /// and tibia as multibody revolute joints, 8 DoF each), each attached to the body (a plain
-    /// rigid body) by an impulse revolute joint at the coxa. Femur and tibia servo properties
-    /// are implicit in the leg's multibody as in [`JointModel::Multibody`]; at the coxa they
-    /// are as in [`JointModel::Impulse`] (armature added to the coxa link's inertia about its
-    /// axis, damping and gear friction explicit). Experimental: about half the multibody's
-    /// cost per step; within 5 % of the converged reference at dt 1 ms with
-    /// [`SimConfig::pgs_iterations`] = 4, or at 0.5 ms, on concrete and mulch (on carpet the
-    /// coxa and tibia loads are 5.7 and 5.2 % off at 1 ms).
-    LegMultibodies,
 }
 
 /// What the simulated Present Load register reports.
@@ -544,10 +523,16 @@ impl Hexapod {
 
         let damping = servo.back_emf_damping() + t.joint_damping;
         let stance = Stance { q_neutral, body_z0 };
+        let step = StepConfig {
+            dt_s: config.dt_s,
+            joints: config.joints,
+            solver_iterations: config.solver_iterations,
+            pgs_iterations: config.pgs_iterations,
+        };
         let dynamics = engine::build(
             config.engine,
             robot,
-            &config,
+            &step,
             &stance,
             JointDissipation {
                 armature: servo.armature,

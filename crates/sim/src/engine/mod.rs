@@ -1,7 +1,7 @@
 //! The articulated dynamics behind the plant: the one part of the simulator that differs
 //! between physics engines.
 //!
-//! [`Hexapod`](crate::hexapod::Hexapod) owns everything else — the servo and electrical
+//! The plant (`Hexapod`) owns everything else — the servo and electrical
 //! model, the foot–terrain law ([`contact`](crate::contact)), the telemetry scheduler, the
 //! ground truth and the upset guards — and hands an engine only what rigid-body dynamics
 //! needs: per step, a torque about each joint's axis and a force at each foot, then a step
@@ -28,7 +28,7 @@ use crate::error::SimError;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Engine {
-    /// rapier3d (f64), in the representation [`JointModel`](crate::hexapod::JointModel)
+    /// rapier3d (f64), in the representation [`JointModel`]
     /// chooses (default: one reduced-coordinate multibody).
     #[default]
     Rapier,
@@ -193,11 +193,46 @@ pub(crate) struct Stance {
     pub body_z0: f64,
 }
 
+/// How rapier represents the 18 leg joints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointModel {
+    /// One reduced-coordinate multibody (24 DoF); armature, back-EMF damping and gear friction
+    /// are treated implicitly by the multibody solver (default, accurate).
+    Multibody,
+    /// Impulse (constraint) joints between free bodies: the armature is added to each child
+    /// link's inertia about its joint axis, damping and gear friction (regularised over
+    /// 0.05 rad/s) are explicit torques. Experimental: faster per step, less accurate.
+    Impulse,
+    /// One reduced-coordinate multibody per leg (root: the coxa link, free-floating; femur
+    /// and tibia as multibody revolute joints, 8 DoF each), each attached to the body (a plain
+    /// rigid body) by an impulse revolute joint at the coxa. Femur and tibia servo properties
+    /// are implicit in the leg's multibody as in [`JointModel::Multibody`]; at the coxa they
+    /// are as in [`JointModel::Impulse`] (armature added to the coxa link's inertia about its
+    /// axis, damping and gear friction explicit). Experimental: about half the multibody's
+    /// cost per step; within 5 % of the converged reference at dt 1 ms with
+    /// `SimConfig::pgs_iterations` = 4, or at 0.5 ms, on concrete and mulch (on carpet the
+    /// coxa and tibia loads are 5.7 and 5.2 % off at 1 ms).
+    LegMultibodies,
+}
+
+/// What an engine's step needs of the plant's configuration (`SimConfig`).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct StepConfig {
+    /// Step, s.
+    pub dt_s: f64,
+    /// rapier's joint representation (MuJoCo has one: a kinematic tree).
+    pub joints: JointModel,
+    /// rapier's solver iterations per step.
+    pub solver_iterations: usize,
+    /// rapier's internal PGS iterations per solver iteration.
+    pub pgs_iterations: usize,
+}
+
 /// The engine `engine` for `robot`, or an error when this build does not carry it.
 pub(crate) fn build(
     engine: Engine,
     robot: &RobotDescription,
-    config: &crate::hexapod::SimConfig,
+    config: &StepConfig,
     stance: &Stance,
     dissipation: JointDissipation,
 ) -> Result<Box<dyn Dynamics>, SimError> {

@@ -14,9 +14,9 @@ use std::fmt::Write as _;
 use mujoco_rs::prelude::*;
 use terrastride_gait::robot::RobotDescription;
 
+use super::StepConfig;
 use super::{BodyState, Dynamics, JointDissipation, LinkInertias, Stance};
 use crate::error::SimError;
-use crate::hexapod::SimConfig;
 
 /// Free joint: 7 position coordinates (position, quaternion), 6 velocity ones.
 const FREE_QPOS: usize = 7;
@@ -125,7 +125,7 @@ pub(crate) fn mjcf(robot: &RobotDescription, dt_s: f64, servo: JointDissipation)
 impl MujocoDynamics {
     pub(crate) fn new(
         robot: &RobotDescription,
-        config: &SimConfig,
+        config: &StepConfig,
         stance: &Stance,
         servo: JointDissipation,
     ) -> Result<Self, SimError> {

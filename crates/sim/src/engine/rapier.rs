@@ -5,8 +5,8 @@ use rapier3d_f64::prelude::*;
 use terrastride_gait::robot::RobotDescription;
 
 use super::{BodyState, Dynamics, JointDissipation, LinkInertias, Stance};
+use super::{JointModel, StepConfig};
 use crate::error::SimError;
-use crate::hexapod::{JointModel, SimConfig};
 
 type Vec3 = Vector;
 type Quat = Rotation;
@@ -52,7 +52,7 @@ pub(crate) struct RapierDynamics {
 impl RapierDynamics {
     pub(crate) fn new(
         robot: &RobotDescription,
-        config: &SimConfig,
+        config: &StepConfig,
         stance: &Stance,
         servo: JointDissipation,
     ) -> Result<Self, SimError> {
