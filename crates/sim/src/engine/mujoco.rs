@@ -12,6 +12,7 @@
 use std::fmt::Write as _;
 
 use mujoco_rs::prelude::*;
+use terrastride_gait::kinematics::wrap_pi;
 use terrastride_gait::robot::RobotDescription;
 
 use super::StepConfig;
@@ -176,20 +177,11 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     ]
 }
 
-fn wrap_angle(mut angle: f64) -> f64 {
-    if angle > core::f64::consts::PI {
-        angle -= core::f64::consts::TAU;
-    } else if angle <= -core::f64::consts::PI {
-        angle += core::f64::consts::TAU;
-    }
-    angle
-}
-
 impl Dynamics for MujocoDynamics {
     fn read_joints(&self, out: &mut [(f64, f64)]) {
         let (q, qd) = (self.data.qpos(), self.data.qvel());
         for (k, o) in out.iter_mut().enumerate().take(self.joints) {
-            *o = (wrap_angle(q[FREE_QPOS + k]), qd[FREE_QVEL + k]);
+            *o = (wrap_pi(q[FREE_QPOS + k]), qd[FREE_QVEL + k]);
         }
     }
 

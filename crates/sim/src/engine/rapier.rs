@@ -2,6 +2,7 @@
 //! set directly, joined as [`JointModel`] says.
 
 use rapier3d_f64::prelude::*;
+use terrastride_gait::kinematics::wrap_pi;
 use terrastride_gait::robot::RobotDescription;
 
 use super::{BodyState, Dynamics, JointDissipation, LinkInertias, Stance};
@@ -256,12 +257,7 @@ impl Dynamics for RapierDynamics {
             let c = &self.world.bodies[j.child];
             let rel = p.rotation().inverse() * *c.rotation();
             let s = Vector::new(rel.x, rel.y, rel.z).dot(j.axis_local);
-            let mut angle = 2.0 * s.atan2(rel.w);
-            if angle > core::f64::consts::PI {
-                angle -= core::f64::consts::TAU;
-            } else if angle <= -core::f64::consts::PI {
-                angle += core::f64::consts::TAU;
-            }
+            let angle = wrap_pi(2.0 * s.atan2(rel.w));
             let axis_w = *p.rotation() * j.axis_local;
             *o = (angle, (c.angvel() - p.angvel()).dot(axis_w));
         }
