@@ -76,6 +76,7 @@
 #![warn(missing_docs)]
 
 pub mod map;
+pub mod messages;
 pub mod overrides;
 pub mod plot;
 pub mod reader;

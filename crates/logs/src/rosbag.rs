@@ -39,7 +39,8 @@ use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::map::{RobotMap, Signal};
-use crate::reader::{ReadCounters, Reading, held_repeat, step_time};
+use crate::messages::{MessageReadings, TimeBackwards};
+use crate::reader::{ReadCounters, Reading};
 
 /// The ROS 2 type this module reads.
 pub const JOINT_STATE_TYPE: &str = "sensor_msgs/msg/JointState";
@@ -469,16 +470,12 @@ pub struct BagLog {
     odom_wanted: Option<String>,
     odom_chosen: Option<String>,
     odom_messages: u64,
-    odom_last_time: Option<f64>,
-    /// Contact topics of the map → their joint, and each joint's latest wrench time.
+    /// Contact topics of the map → their joint.
     contact_topics: HashMap<String, usize>,
-    wrench_last_time: Vec<Option<f64>>,
     wrench_messages: u64,
     wrench_seen: std::collections::HashSet<usize>,
-    joint_of_name: HashMap<String, usize>,
-    counters: ReadCounters,
-    last_time: Option<f64>,
-    last_value: Vec<(f64, f64)>,
+    /// The messages' readings through the map.
+    readings: MessageReadings,
     messages: u64,
     header_seen: bool,
 }
@@ -501,15 +498,6 @@ fn stamp_or_log_time(stamp_ns: i64, log_time_ns: u64) -> i64 {
     } else {
         i64::try_from(log_time_ns).unwrap_or(i64::MAX)
     }
-}
-
-/// Each topic keeps its own time, as a second logger's would.
-#[derive(Clone, Copy)]
-enum Clock {
-    JointStates,
-    Odometry,
-    /// A foot's wrench topic, by its joint.
-    Wrench(usize),
 }
 
 /// Whether to read `topic`, one of a type's topics: the one `wanted`, or else the first seen
@@ -651,10 +639,6 @@ impl BagLog {
             });
         }
         let reader = LinearReader::new_with_options(reader_options());
-        let counters = ReadCounters {
-            format: None,
-            ..ReadCounters::default()
-        };
         Ok(Self {
             input,
             next_files: std::collections::VecDeque::new(),
@@ -668,7 +652,6 @@ impl BagLog {
             odom_wanted: topics.odometry.map(str::to_string),
             odom_chosen: None,
             odom_messages: 0,
-            odom_last_time: None,
             contact_topics: map
                 .joints
                 .iter()
@@ -678,18 +661,9 @@ impl BagLog {
                     Some((topic, i))
                 })
                 .collect(),
-            wrench_last_time: vec![None; map.joints.len()],
             wrench_messages: 0,
             wrench_seen: std::collections::HashSet::new(),
-            joint_of_name: map
-                .joints
-                .iter()
-                .enumerate()
-                .map(|(i, j)| (j.name.clone(), i))
-                .collect(),
-            counters,
-            last_time: None,
-            last_value: vec![(f64::NAN, f64::NEG_INFINITY); map.joints.len() * Signal::COUNT],
+            readings: MessageReadings::new(map),
             messages: 0,
             header_seen: false,
             map: map.clone(),
@@ -698,7 +672,7 @@ impl BagLog {
 
     /// What was read (messages count as rows).
     pub fn counters(&self) -> &ReadCounters {
-        &self.counters
+        self.readings.counters()
     }
 
     /// The JointState topic read, once known.
@@ -893,24 +867,6 @@ impl BagLog {
         )
     }
 
-    /// Step a topic's clock to `t` (s) as a CSV's time column steps: `Ok(false)` to skip a
-    /// message a little back in time, an error for one further back.
-    fn step(&mut self, clock: Clock, index: u64, t: f64) -> Result<bool, BagError> {
-        let last = match clock {
-            Clock::JointStates => &mut self.last_time,
-            Clock::Odometry => &mut self.odom_last_time,
-            Clock::Wrench(joint) => &mut self.wrench_last_time[joint],
-        };
-        step_time(last, t, &self.map.cleaning, &mut self.counters).map_err(|previous_s| {
-            BagError::TimeBackwards {
-                file: self.file.clone(),
-                index,
-                time_s: t,
-                previous_s,
-            }
-        })
-    }
-
     /// One WrenchStamped message into `joint`'s contact reading (|force|, N); `Ok(false)` if
     /// it gave none.
     fn wrench(
@@ -941,8 +897,8 @@ impl BagLog {
         self.side_reading(joint, Signal::Contact, index, stamp_ns, raw, out)
     }
 
-    /// A reading of a topic other than the JointState's (odometry, a foot's wrench): its
-    /// time checked against its own topic's, converted through the map.
+    /// A reading of a topic other than the JointState's, a time too far back an error
+    /// naming the message.
     fn side_reading(
         &mut self,
         joint: usize,
@@ -952,40 +908,18 @@ impl BagLog {
         raw: f64,
         out: &mut Vec<Reading>,
     ) -> Result<bool, BagError> {
-        self.counters.rows += 1;
-        let t = stamp_ns as f64 * 1e-9;
-        let clock = match signal {
-            Signal::Speed => Clock::Odometry,
-            _ => Clock::Wrench(joint),
-        };
-        if !self.step(clock, index, t)? {
-            return Ok(false);
+        self.readings
+            .side_reading(joint, signal, stamp_ns, raw, out)
+            .map_err(|b| self.backwards(index, b))
+    }
+
+    fn backwards(&self, index: u64, b: TimeBackwards) -> BagError {
+        BagError::TimeBackwards {
+            file: self.file.clone(),
+            index,
+            time_s: b.time_s,
+            previous_s: b.previous_s,
         }
-        let Some(s) = &self.map.joints[joint].signals[signal.index()] else {
-            return Ok(false);
-        };
-        let Some(value) = s.conversion.apply(raw).filter(|v| v.is_finite()) else {
-            self.counters.nan_cells += 1;
-            return Ok(false);
-        };
-        let slot = joint * Signal::COUNT + signal.index();
-        if !held_repeat(
-            &mut self.last_value[slot],
-            &self.map.cleaning,
-            &mut self.counters,
-            t,
-            value,
-        ) {
-            return Ok(false);
-        }
-        out.push(Reading {
-            time_s: t,
-            joint,
-            signal,
-            value,
-        });
-        self.counters.readings += 1;
-        Ok(true)
     }
 
     /// At the end: a bag without the JointState topic is an error, not zero rows.
@@ -1041,67 +975,8 @@ impl BagLog {
         msg: &JointStateMsg,
         out: &mut Vec<Reading>,
     ) -> Result<bool, BagError> {
-        self.counters.rows += 1;
-        // Integer nanoseconds to seconds as a CSV's `ns` time column does.
-        let t = stamp_ns as f64 * 1e-9;
-        if !self.step(Clock::JointStates, index, t)? {
-            return Ok(false);
-        }
-        for (i, name) in msg.name.iter().enumerate() {
-            let Some(&joint) = self.joint_of_name.get(name) else {
-                self.counters.unknown_joint_rows += 1;
-                self.counters.note_unknown_name(name);
-                continue;
-            };
-            // A joint with a contact signal of no topic and no load (a foot) has its contact in
-            // `effort` (a foot force or a flag).
-            let j = &self.map.joints[joint];
-            let effort_signal = if j.signals[Signal::Load.index()].is_none()
-                && j.signals[Signal::Contact.index()]
-                    .as_ref()
-                    .is_some_and(|c| c.topic.is_none())
-            {
-                Signal::Contact
-            } else {
-                Signal::Load
-            };
-            for (signal, values) in [
-                (effort_signal, &msg.effort),
-                (Signal::Position, &msg.position),
-            ] {
-                let Some(&raw) = values.get(i) else { continue };
-                let Some(s) = &self.map.joints[joint].signals[signal.index()] else {
-                    self.counters.unmapped_signal_rows += 1;
-                    continue;
-                };
-                if !raw.is_finite() {
-                    self.counters.nan_cells += 1;
-                    continue;
-                }
-                let Some(value) = s.conversion.apply(raw) else {
-                    self.counters.nan_cells += 1;
-                    continue;
-                };
-                let slot = joint * Signal::COUNT + signal.index();
-                if held_repeat(
-                    &mut self.last_value[slot],
-                    &self.map.cleaning,
-                    &mut self.counters,
-                    t,
-                    value,
-                ) {
-                    out.push(Reading {
-                        time_s: t,
-                        joint,
-                        signal,
-                        value,
-                    });
-                }
-            }
-        }
-        // Map order, then signal order, as a wide CSV row.
-        out.sort_by_key(|r| (r.joint, r.signal.index()));
-        self.counters.readings += out.len() as u64;
-        Ok(!out.is_empty())
+        self.readings
+            .joint_state(stamp_ns, msg, out)
+            .map_err(|b| self.backwards(index, b))
     }
 }
