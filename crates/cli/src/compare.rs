@@ -88,7 +88,7 @@ fn read_run(file: &Path, map: Option<&str>, topics: BagTopics) -> anyhow::Result
                     "{name}: a CSV log or a ROS 2 bag needs --map MAP.toml (or builtin:phantomx)"
                 );
             };
-            let map = crate::replay::map_source(map)?.resolve(&Default::default())?;
+            let map = crate::maps::map_source(map)?.resolve(&Default::default())?;
             let mut cycles = Vec::new();
             let keep = |c: terrastride_logs::replay::ReplayCycle| {
                 if c.reference.is_some() {

@@ -378,6 +378,8 @@ pub struct AdaptArgs {
     json: bool,
     #[command(flatten)]
     streams: StreamArgs,
+    #[command(flatten)]
+    ros2: crate::ros2::SimRos2Args,
 }
 
 /// Run `adapt`.
@@ -412,16 +414,34 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         "adapting {bar:40} {percent:>3}% of the longest trial, eta {eta}",
     );
     let progress = |f: f64| b.set_position((f * 1000.0) as u64);
-    let report = match recorder.as_mut() {
-        // With a log or a live server, a stop signal ends the trial and closes them cleanly.
-        Some(r) => {
+    if args.ros2.follow_gait {
+        bail!(
+            "--follow-gait: `adapt` adapts its own gait; `walk --ros2 --follow-gait` walks the one `terrastride ros2 --adapt` recommends"
+        );
+    }
+    let mut ros2 = crate::ros2::open_sim(
+        &args.ros2,
+        &RobotDescription::phantomx(),
+        spec.initial.frequency_hz,
+    )?;
+    let mut observers: Vec<&mut dyn terrastride_lab::trial::TrialObserver> = Vec::new();
+    if let Some(r) = recorder.as_mut() {
+        observers.push(r);
+    }
+    if let Some(r) = ros2.as_mut() {
+        observers.push(r.as_mut());
+    }
+    let report = match observers.is_empty() {
+        // With a log, a live server or ROS 2, a stop signal ends the trial and closes them
+        // cleanly.
+        false => {
             let mut observer = StopOnSignal {
-                inner: r,
+                inner: &mut terrastride_lab::trial::Observers(observers),
                 signals: StopSignals::install()?,
             };
             terrastride_lab::sim::adapt_observed(terrain, sim, &spec, &mut observer, progress)
         }
-        None => terrastride_lab::sim::adapt_observed(
+        true => terrastride_lab::sim::adapt_observed(
             terrain,
             sim,
             &spec,

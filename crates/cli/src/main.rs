@@ -11,7 +11,9 @@ mod emulate;
 mod engines;
 mod experiments;
 mod fit;
+mod maps;
 mod replay;
+mod ros2;
 mod run;
 mod scan;
 mod signals;
@@ -100,6 +102,18 @@ enum Command {
     /// converges to on each, and which findings hold on both. Needs a build with the
     /// `mujoco` feature.
     Engines(engines::EnginesArgs),
+    /// The terrain node on ROS 2: subscribes a robot's sensor_msgs/JointState (and
+    /// nav_msgs/Odometry, sensor_msgs/BatteryState), runs the same pipeline as `replay` live
+    /// and publishes per gait cycle terrastride_msgs/TerrainCharacteristics on
+    /// /terrastride/characteristics, diagnostic_msgs/DiagnosticArray on /diagnostics and,
+    /// with --adapt, the recommended terrastride_msgs/GaitParameters on /terrastride/gait.
+    ///
+    /// Pure Rust (no ROS install); needs a build with the `ros2` feature. Discovery stays on
+    /// this host unless ROS_AUTOMATIC_DISCOVERY_RANGE or --discovery opens it; ROS_DOMAIN_ID
+    /// picks the domain. Malformed or out-of-order messages are counted and skipped; joint
+    /// states that stop are reported after --silence and the gait is held. Ctrl-C or SIGTERM
+    /// stops it with a summary. See docs/ros2.md.
+    Ros2(ros2::Ros2Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -119,6 +133,7 @@ fn main() -> std::process::ExitCode {
         Command::Replay(args) => replay::run(&args),
         Command::Compare(args) => compare::run(&args),
         Command::Engines(args) => engines::run(&args),
+        Command::Ros2(args) => ros2::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

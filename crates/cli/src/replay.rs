@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use terrastride_core::phase::SweepDirection;
 use terrastride_logs::map::{RobotMap, Signal};
-use terrastride_logs::overrides::{MapOverrides, MapSource};
+use terrastride_logs::overrides::MapOverrides;
 use terrastride_logs::replay::{PhasePlotData, ReplayCycle, ReplaySummary, replay_bag, replay_csv};
 use terrastride_logs::report;
 use terrastride_logs::rosbag::BagTopics;
@@ -156,15 +156,6 @@ fn parse_sections(s: &str) -> Result<(Option<String>, f64, f64), String> {
     Ok((leg, parse_f64(a, "lift-off")?, parse_f64(b, "touchdown")?))
 }
 
-/// A map argument: `builtin:NAME` or a TOML file.
-pub(crate) fn map_source(arg: &str) -> anyhow::Result<MapSource> {
-    if let Some(name) = arg.strip_prefix("builtin:") {
-        return MapSource::builtin(name)
-            .with_context(|| format!("no built-in map {name:?} (phantomx, quadruped)"));
-    }
-    Ok(MapSource::file(Path::new(arg))?)
-}
-
 /// Run the subcommand.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let result = run_any(args);
@@ -242,7 +233,7 @@ fn run_csv(args: &ReplayArgs, kind: LogKind) -> anyhow::Result<()> {
             }
         );
     };
-    let source = map_source(map)?;
+    let source = crate::maps::map_source(map)?;
     let mut overrides = args.overrides();
     let mut map = source.resolve(&overrides)?;
     let file_name = args.file.display().to_string();

@@ -111,6 +111,9 @@ impl<O: TrialObserver + ?Sized> TrialObserver for StopOnSignal<'_, O> {
         }
         self.inner.stop_requested()
     }
+    fn gait_requested(&mut self) -> Option<terrastride_gait::cpg::GaitParams> {
+        self.inner.gait_requested()
+    }
 }
 
 impl<O: SweepObserver + ?Sized> SweepObserver for StopOnSignal<'_, O> {

@@ -60,6 +60,8 @@ pub struct WalkArgs {
     // --record, --live: a walk's log is for viewing; replay re-runs adapt, characterise and run logs.
     #[command(flatten)]
     pub streams: crate::experiments::StreamArgs,
+    #[command(flatten)]
+    pub ros2: crate::ros2::SimRos2Args,
 }
 
 /// Run the subcommand.
@@ -123,14 +125,19 @@ pub fn run(args: &WalkArgs) -> anyhow::Result<()> {
         ..terrastride_lab::record::LogHeader::new("walk", &spec.terrain.name, args.seed)
     };
     let mut recorder = args.streams.open(&header, &spec.robot)?;
+    let mut ros2 = crate::ros2::open_sim(&args.ros2, &spec.robot, params.frequency_hz)?;
     let mut observers: Vec<&mut dyn TrialObserver> = Vec::new();
+    if let Some(r) = ros2.as_mut() {
+        observers.push(r.as_mut());
+    }
     if let Some(w) = &mut csv {
         observers.push(w);
     }
     if let Some(m) = &mut recorder {
         observers.push(m);
     }
-    // With a log or a live server, a stop signal ends the walk and closes them cleanly.
+    // With a log, a live server or ROS 2, a stop signal ends the walk and closes them
+    // cleanly.
     let signals = if observers.is_empty() {
         None
     } else {

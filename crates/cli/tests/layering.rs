@@ -4,7 +4,7 @@
 //! The layers, bottom up:
 //!
 //! ```text
-//! units ← core ← gait ← { sim, dxl, logs } ← lab ← cli
+//! units ← core ← gait ← { sim, dxl, logs } ← { lab, ros2 } ← cli
 //! ```
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -24,9 +24,10 @@ fn allowed() -> BTreeMap<&'static str, Vec<&'static str>> {
         ("dxl", vec!["units", "core", "gait"]),
         ("logs", vec!["units", "core", "gait"]),
         ("lab", vec!["units", "core", "gait", "sim", "dxl", "logs"]),
+        ("ros2", vec!["units", "core", "gait", "logs"]),
         (
             "cli",
-            vec!["units", "core", "gait", "sim", "dxl", "logs", "lab"],
+            vec!["units", "core", "gait", "sim", "dxl", "logs", "lab", "ros2"],
         ),
     ])
 }

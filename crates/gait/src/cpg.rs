@@ -35,6 +35,7 @@
 //! [`TripodCpg::first_cycle_governed_by_new_params`]).
 
 use serde::{Deserialize, Serialize};
+use terrastride_core::dual_ekf::{ConfigError, DualEkfConfig, Objective};
 
 use crate::error::{GaitError, IkError};
 use crate::kinematics::{LegGeometry, wrap_pi};
@@ -82,6 +83,23 @@ impl GaitBounds {
             stride_m: [lower, max.min(paper.stride_m[1])],
             ..paper
         }
+    }
+
+    /// The Dual EKF configuration that adapts L_H and S_L (mm) inside these bounds for
+    /// `objective`: the core's defaults with the excitation of short trials
+    /// ([`DualEkfConfig::with_fast_settling`]: a dither of 10 % of the range decaying by 0.93
+    /// per cycle to 3 %, reflected at a bound), since a trial is judged on how soon its gait
+    /// settles within at most 45 cycles. With the core's default schedule (20 % decaying by
+    /// 0.97 per cycle to a 5 % floor, centred at the bounds) one `reproduce` trial of 20
+    /// missed convergence within 45 cycles (grass, seed 1) and one took 43 s (concrete,
+    /// seed 3), over the paper's slowest 42.9 s.
+    pub fn dual_ekf_config(&self, objective: Objective) -> Result<DualEkfConfig, ConfigError> {
+        Ok(DualEkfConfig::new(
+            vec![self.leg_height_m[0] * 1e3, self.stride_m[0] * 1e3],
+            vec![self.leg_height_m[1] * 1e3, self.stride_m[1] * 1e3],
+            objective,
+        )?
+        .with_fast_settling())
     }
 
     /// `Ok` when every parameter is finite and inside its bounds.

@@ -226,20 +226,10 @@ pub fn apply_ekf_override(
     Ok(())
 }
 
-/// The Dual EKF configuration for `bounds` and `objective`: the core's defaults with the
-/// excitation of short trials ([`DualEkfConfig::with_fast_settling`]: a dither of 10 % of the
-/// range decaying by 0.93 per cycle to 3 %, reflected at a bound), since a trial is judged
-/// on how soon its gait settles within at most 45 cycles. With the core's default schedule
-/// (20 % decaying by 0.97 per cycle to a 5 % floor, centred at the bounds) one `reproduce`
-/// trial of 20 missed convergence within 45 cycles (grass, seed 1) and one took 43 s
-/// (concrete, seed 3), over the paper's slowest 42.9 s.
+/// The Dual EKF configuration for `bounds` and `objective`
+/// ([`GaitBounds::dual_ekf_config`]).
 pub fn ekf_config(bounds: &GaitBounds, objective: Objective) -> Result<DualEkfConfig, LabError> {
-    Ok(DualEkfConfig::new(
-        vec![bounds.leg_height_m[0] * 1e3, bounds.stride_m[0] * 1e3],
-        vec![bounds.leg_height_m[1] * 1e3, bounds.stride_m[1] * 1e3],
-        objective,
-    )?
-    .with_fast_settling())
+    Ok(bounds.dual_ekf_config(objective)?)
 }
 
 /// The `torque` objective's weights from the cycles walked so far: per characteristic, the

@@ -60,6 +60,13 @@ pub trait TrialObserver {
     fn stop_requested(&mut self) -> Option<String> {
         None
     }
+    /// Asked after every tick of the control loop: a gait to walk from now on (a robot
+    /// following a recommendation from outside, `walk --ros2 --follow-gait`). The CPG takes
+    /// it up at each leg's next cycle start; a gait outside the CPG's bounds ends the trial
+    /// with the gait's error, so an observer clamps what it receives.
+    fn gait_requested(&mut self) -> Option<GaitParams> {
+        None
+    }
 }
 
 /// An observer that does nothing.
@@ -87,6 +94,10 @@ impl TrialObserver for Observers<'_> {
     }
     fn stop_requested(&mut self) -> Option<String> {
         self.0.iter_mut().find_map(|o| o.stop_requested())
+    }
+    fn gait_requested(&mut self) -> Option<GaitParams> {
+        // Every observer is asked (each drains its own input); the last request wins.
+        self.0.iter_mut().filter_map(|o| o.gait_requested()).last()
     }
 }
 
@@ -498,6 +509,12 @@ impl<'a, P: Plant> Trial<'a, P> {
                 upcoming = Some(goals.positions_rad);
                 if let Some(reason) = observer.stop_requested() {
                     failure = Some(LabError::Stopped { reason });
+                    return ControlFlow::Break(());
+                }
+                if let Some(params) = observer.gait_requested()
+                    && let Err(e) = controller.walk_fixed(params, cpg)
+                {
+                    failure = Some(e.into());
                     return ControlFlow::Break(());
                 }
                 let tick = Tick {

@@ -12,7 +12,55 @@ use std::collections::HashMap;
 
 use crate::map::{RobotMap, Signal};
 use crate::reader::{ReadCounters, Reading, held_repeat, step_time};
-use crate::rosbag::JointStateMsg;
+
+/// A decoded `sensor_msgs/msg/JointState`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointStateMsg {
+    /// `header.stamp`, ns since the epoch (or since the robot's clock started).
+    pub stamp_ns: i64,
+    /// `header.frame_id`.
+    pub frame_id: String,
+    /// Joint names.
+    pub name: Vec<String>,
+    /// Positions, rad (may be empty).
+    pub position: Vec<f64>,
+    /// Velocities, rad/s (may be empty).
+    pub velocity: Vec<f64>,
+    /// Efforts, N·m (may be empty).
+    pub effort: Vec<f64>,
+}
+
+/// `position`, `velocity` or `effort` neither empty nor as long as `name`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} has {len} values for {names} names")]
+pub struct LengthMismatch {
+    /// Which field.
+    pub field: &'static str,
+    /// Its length.
+    pub len: usize,
+    /// Names.
+    pub names: usize,
+}
+
+impl JointStateMsg {
+    /// `Ok` when `position`, `velocity` and `effort` are each empty or as long as `name`.
+    pub fn check_lengths(&self) -> Result<(), LengthMismatch> {
+        for (field, v) in [
+            ("position", &self.position),
+            ("velocity", &self.velocity),
+            ("effort", &self.effort),
+        ] {
+            if !v.is_empty() && v.len() != self.name.len() {
+                return Err(LengthMismatch {
+                    field,
+                    len: v.len(),
+                    names: self.name.len(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
 
 /// A message stamped further back than the map's `cleaning.max_backward_s` allows.
 #[derive(Clone, Copy, Debug, PartialEq)]

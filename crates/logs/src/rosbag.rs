@@ -79,22 +79,7 @@ impl OdometryMsg {
 /// Records larger than this are refused as damage (a JointState of 1 000 joints is 30 kB).
 const MAX_RECORD_BYTES: usize = 64 << 20;
 
-/// A decoded `sensor_msgs/msg/JointState`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct JointStateMsg {
-    /// `header.stamp`, ns since the epoch (or since the robot's clock started).
-    pub stamp_ns: i64,
-    /// `header.frame_id`.
-    pub frame_id: String,
-    /// Joint names.
-    pub name: Vec<String>,
-    /// Positions, rad (may be empty).
-    pub position: Vec<f64>,
-    /// Velocities, rad/s (may be empty).
-    pub velocity: Vec<f64>,
-    /// Efforts, N·m (may be empty).
-    pub effort: Vec<f64>,
-}
+pub use crate::messages::JointStateMsg;
 
 /// A message that is not a valid CDR `JointState`.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -245,27 +230,20 @@ pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
     let position = c.f64s()?;
     let velocity = c.f64s()?;
     let effort = c.f64s()?;
-    for (field, v) in [
-        ("position", &position),
-        ("velocity", &velocity),
-        ("effort", &effort),
-    ] {
-        if !v.is_empty() && v.len() != name.len() {
-            return Err(CdrError::Length {
-                field,
-                len: v.len(),
-                names: name.len(),
-            });
-        }
-    }
-    Ok(JointStateMsg {
+    let msg = JointStateMsg {
         stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec),
         frame_id,
         name,
         position,
         velocity,
         effort,
-    })
+    };
+    msg.check_lengths().map_err(|m| CdrError::Length {
+        field: m.field,
+        len: m.len,
+        names: m.names,
+    })?;
+    Ok(msg)
 }
 
 /// A decoded `geometry_msgs/msg/WrenchStamped`.

@@ -1,0 +1,880 @@
+//! The terrain node, sans-IO: ROS 2 messages in, one [`NodeOutput`] per closed gait cycle
+//! out. Nothing here reads a clock or a socket: the DDS loop (`dds::run_node`, feature
+//! `dds`) hands in each message with its receipt time, and so do the tests.
+//!
+//! * **Joint states → characteristics.** A `sensor_msgs/JointState` goes through the logs
+//!   crate's [`MessageReadings`] (names through the robot map, units, held repeats) and the
+//!   streaming [`Replay`] (phase recovered from the measured reference joint, sections,
+//!   binning, the three characteristics of the paper's §3.2 with 95 % intervals): the very
+//!   path `terrastride replay` takes through a bag, so the node's figures equal a replay of
+//!   the same samples.
+//! * **Adaptation** (`--adapt torque|cot`, [`AdaptSettings`]). The robot walks its own gait
+//!   first; after [`AdaptSettings::initial_cycles`] cycles the Dual EKF (paper §3.3–3.4) starts
+//!   on L_H and S_L, one update per closed cycle, and every cycle's recommendation is
+//!   published as a [`GaitParameters`] for the robot's controller to walk.
+//!   *Which gait a cycle walked* is not in a JointState, so the node keeps the times it sent
+//!   each recommendation (robot clock: the newest joint-state stamp then) and takes a cycle
+//!   to have walked the newest one sent before every leg began that cycle: a leg with
+//!   offset `o` begins reference cycle `k` a share `lead = ((360° − o) mod 360°) / 360°` of a
+//!   period early (½ for a tripod's second group), and a controller latches a new gait at
+//!   its legs' cycle starts. A cycle during whose leg starts a recommendation arrived mixed
+//!   two gaits and is not fed to the filter (counted as `mixed_cycles`).
+//!   *Cost of transport per cycle* (`cot`): `c_T = V·Ī / (m·g·v)` (paper Eq. 2) over the part
+//!   of the cycle in which every leg walks that cycle's gait, `[start, start + (1 − lead)·T)`,
+//!   from `sensor_msgs/BatteryState` (|current|, voltage) and `nav_msgs/Odometry` (planar
+//!   speed, REP 105's child frame), as the simulator's controller measures it.
+//!   *Bounds*: the filter keeps its gait inside them; the message is clamped to them as
+//!   well, so no recommendation ever leaves them.
+//! * **Robustness.** A message that cannot be used (lengths that do not match its names, a
+//!   zero stamp, non-finite figures) is counted and skipped; so is one stamped before its
+//!   topic's newest (out of order). When joint states stop for longer than
+//!   [`NodeSettings::silence_s`], [`TerrainNode::idle`] reports it once, with a `STALE`
+//!   diagnostic and the gait held (`adapting = false`, the nominal gait without dither).
+
+use std::collections::VecDeque;
+
+use serde::Serialize;
+use terrastride_core::binner::{CycleCharacteristics, Estimate};
+use terrastride_core::characteristics::{Characteristic, PerCharacteristic};
+use terrastride_core::cot::cost_of_transport;
+use terrastride_core::dual_ekf::{ConfigError, CycleObservation, DualEkf, Measurement, Objective};
+use terrastride_gait::cpg::{GaitBounds, GaitParams};
+use terrastride_logs::map::{RobotMap, Signal};
+use terrastride_logs::messages::MessageReadings;
+use terrastride_logs::reader::Reading;
+use terrastride_logs::replay::{Replay, ReplayCycle, ReplayError};
+use terrastride_logs::rosbag::JointStateMsg;
+
+use crate::msgs::{
+    self, BatteryState, DiagnosticArray, DiagnosticStatus, GaitParameters, Header, JointState,
+    KeyValue, LegCharacteristics, Odometry, TerrainCharacteristics, Time,
+};
+
+/// A recommendation is taken to reach the robot's controller this long after it is sent, s
+/// (a DDS hop on one host or a LAN is well under it).
+pub const DELIVERY_MARGIN_S: f64 = 0.05;
+
+/// Cycles with a period this many times away from the median of the last ones are left out
+/// of the step frequency.
+const FREQUENCY_CYCLES: usize = 8;
+
+/// What the node is set to do.
+#[derive(Clone, Debug)]
+pub struct NodeSettings {
+    /// The robot map: joint names, roles, legs and offsets, the reference joint (its
+    /// `position`: a JointState carries no goal).
+    pub map: RobotMap,
+    /// Recommend a gait, or only characterise.
+    pub adapt: Option<AdaptSettings>,
+    /// Joint states missing this long (receipt time) are reported as a stopped input, s.
+    pub silence_s: f64,
+    /// `header.frame_id` of what the node publishes.
+    pub frame_id: String,
+}
+
+/// How the node adapts the gait.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdaptSettings {
+    /// `torque` (the paper's sum of characteristics, each weighted by the inverse of its mean
+    /// over the initial cycles) or `cot` (the measured cost of transport).
+    pub objective: ObjectiveChoice,
+    /// The gait bounds (L_H and S_L are adapted inside them).
+    pub bounds: GaitBounds,
+    /// The gait the robot walks before the first recommendation.
+    pub initial: GaitParams,
+    /// The robot's mass, kg (for the cost of transport).
+    pub mass_kg: f64,
+    /// Cycles measured at the initial gait before the filter starts (at least 1).
+    pub initial_cycles: u32,
+}
+
+/// The adaptation's objective.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObjectiveChoice {
+    /// The paper's: the normalised sum of the three characteristics.
+    Torque,
+    /// The measured cost of transport of every cycle.
+    Cot,
+}
+
+impl ObjectiveChoice {
+    /// Lower-case name, as on the command line and in [`GaitParameters::objective`].
+    pub fn name(self) -> &'static str {
+        match self {
+            ObjectiveChoice::Torque => "torque",
+            ObjectiveChoice::Cot => "cot",
+        }
+    }
+}
+
+/// The node could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The map's reference is a goal.
+    #[error(
+        "the map's reference is {joint:?}'s goal, but a JointState carries measured positions only: set [reference] signal = \"position\" (or --reference {joint}:position)"
+    )]
+    GoalReference {
+        /// The reference joint.
+        joint: String,
+    },
+    /// The map's binning settings.
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    /// The adaptation's settings.
+    #[error("adaptation settings: {0}")]
+    Adapt(#[from] ConfigError),
+    /// A setting out of range.
+    #[error("{name} = {value}: {why}")]
+    Setting {
+        /// Which.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        why: &'static str,
+    },
+}
+
+/// What the node counted, for its diagnostics and its exit summary.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct NodeCounters {
+    /// JointState messages received.
+    pub joint_states: u64,
+    /// Odometry messages received.
+    pub odometry: u64,
+    /// BatteryState messages received.
+    pub battery: u64,
+    /// Messages that could not be used (undecodable, lengths not matching the names, a zero
+    /// stamp, non-finite figures), skipped.
+    pub malformed: u64,
+    /// Messages stamped before their topic's newest, skipped.
+    pub out_of_order: u64,
+    /// Cycles published.
+    pub cycles: u64,
+    /// Cycles that mixed two recommended gaits, not fed to the filter.
+    pub mixed_cycles: u64,
+    /// Recommendations published.
+    pub gaits: u64,
+    /// Times the joint states stopped for longer than the silence timeout.
+    pub silences: u64,
+}
+
+/// What the node publishes for one closed cycle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeOutput {
+    /// `/terrastride/characteristics`.
+    pub characteristics: TerrainCharacteristics,
+    /// `/terrastride/gait`, when adapting.
+    pub gait: Option<GaitParameters>,
+    /// `/diagnostics`.
+    pub diagnostics: DiagnosticArray,
+}
+
+/// The node's answer to silence on its input.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Silence {
+    /// How long nothing arrived, s.
+    pub silent_for_s: f64,
+    /// The gait held, when adapting.
+    pub gait: Option<GaitParameters>,
+    /// A `STALE` status.
+    pub diagnostics: DiagnosticArray,
+}
+
+/// The terrain node. See the [module documentation](self).
+pub struct TerrainNode {
+    settings: NodeSettings,
+    readings: MessageReadings,
+    replay: Replay,
+    buf: Vec<Reading>,
+    cycles: Vec<ReplayCycle>,
+    counters: NodeCounters,
+    adapter: Option<Adapter>,
+    /// Newest joint-state stamp, s (robot clock).
+    now_s: Option<f64>,
+    /// Newest receipt time of a joint state, s (the caller's clock), and whether the silence
+    /// after it was reported.
+    last_receipt_s: Option<f64>,
+    silent: bool,
+    periods_s: VecDeque<f64>,
+    /// `(stamp s, planar speed m/s)`, newest last, pruned to the last few cycles.
+    speed: VecDeque<(f64, f64)>,
+    speed_last_s: Option<f64>,
+    /// `(stamp s, |current| A, voltage V)`.
+    battery: VecDeque<(f64, f64, f64)>,
+    battery_last_s: Option<f64>,
+}
+
+impl TerrainNode {
+    /// A node with these settings.
+    pub fn new(settings: NodeSettings) -> Result<Self, NodeError> {
+        let map = &settings.map;
+        if map.reference.signal == Signal::Goal {
+            return Err(NodeError::GoalReference {
+                joint: map.joints[map.reference.joint].name.clone(),
+            });
+        }
+        if !(settings.silence_s.is_finite() && settings.silence_s > 0.0) {
+            return Err(NodeError::Setting {
+                name: "silence_s",
+                value: settings.silence_s,
+                why: "must be a positive number of seconds",
+            });
+        }
+        let adapter = settings
+            .adapt
+            .as_ref()
+            .map(|a| Adapter::new(a.clone(), map))
+            .transpose()?;
+        Ok(Self {
+            readings: MessageReadings::new(map),
+            replay: Replay::new(map)?,
+            buf: Vec::new(),
+            cycles: Vec::new(),
+            counters: NodeCounters::default(),
+            adapter,
+            now_s: None,
+            last_receipt_s: None,
+            silent: false,
+            periods_s: VecDeque::new(),
+            speed: VecDeque::new(),
+            speed_last_s: None,
+            battery: VecDeque::new(),
+            battery_last_s: None,
+            settings,
+        })
+    }
+
+    /// What was counted so far.
+    pub fn counters(&self) -> NodeCounters {
+        let mut c = self.counters.clone();
+        c.out_of_order += self.readings.counters().time_backwards_rows;
+        c
+    }
+
+    /// The readings' counters (unknown joint names, held repeats, gaps...).
+    pub fn read_counters(&self) -> &terrastride_logs::reader::ReadCounters {
+        self.readings.counters()
+    }
+
+    /// A message on an input topic that could not be decoded.
+    pub fn malformed(&mut self) {
+        self.counters.malformed += 1;
+    }
+
+    /// The gait the node recommends now, when adapting (what the last [`GaitParameters`]
+    /// said).
+    pub fn recommended(&self) -> Option<&GaitParameters> {
+        self.adapter.as_ref().map(|a| &a.last)
+    }
+
+    /// One `sensor_msgs/JointState`, received at `receipt_s` (the caller's clock); each
+    /// cycle it closes is appended to `out`.
+    pub fn joint_state(&mut self, msg: &JointState, receipt_s: f64, out: &mut Vec<NodeOutput>) {
+        self.counters.joint_states += 1;
+        self.last_receipt_s = Some(receipt_s);
+        self.silent = false;
+        let stamp_ns = msg.header.stamp.nanos();
+        let js = JointStateMsg {
+            stamp_ns,
+            frame_id: String::new(),
+            name: msg.name.clone(),
+            position: msg.position.clone(),
+            velocity: msg.velocity.clone(),
+            effort: msg.effort.clone(),
+        };
+        if stamp_ns == 0 || js.check_lengths().is_err() {
+            self.counters.malformed += 1;
+            return;
+        }
+        self.buf.clear();
+        match self.readings.joint_state(stamp_ns, &js, &mut self.buf) {
+            Ok(_) => {}
+            Err(_) => {
+                self.counters.out_of_order += 1;
+                return;
+            }
+        }
+        let t = stamp_ns as f64 * 1e-9;
+        self.now_s = Some(self.now_s.map_or(t, |n: f64| n.max(t)));
+        let cycles = &mut self.cycles;
+        for r in &self.buf {
+            self.replay.push(r, &mut |c| cycles.push(c));
+        }
+        let closed = std::mem::take(&mut self.cycles);
+        for c in closed {
+            out.push(self.cycle(c));
+        }
+    }
+
+    /// One `nav_msgs/Odometry`: the body's planar speed for the cost of transport (and the
+    /// map's `speed` signal, where it has one).
+    pub fn odometry(&mut self, msg: &Odometry) {
+        self.counters.odometry += 1;
+        let stamp_ns = msg.header.stamp.nanos();
+        let v = msg.twist.twist.linear;
+        let speed = v.x.hypot(v.y);
+        if stamp_ns == 0 || !speed.is_finite() {
+            self.counters.malformed += 1;
+            return;
+        }
+        let t = stamp_ns as f64 * 1e-9;
+        if self.speed_last_s.is_some_and(|l| t < l) {
+            self.counters.out_of_order += 1;
+            return;
+        }
+        self.speed_last_s = Some(t);
+        self.speed.push_back((t, speed));
+        if let Some(joint) = self.settings.map.speed_joint() {
+            self.buf.clear();
+            if self
+                .readings
+                .side_reading(joint, Signal::Speed, stamp_ns, speed, &mut self.buf)
+                .is_err()
+            {
+                self.counters.out_of_order += 1;
+                return;
+            }
+            let cycles = &mut self.cycles;
+            for r in &self.buf {
+                self.replay.push(r, &mut |c| cycles.push(c));
+            }
+        }
+    }
+
+    /// One `sensor_msgs/BatteryState`: the bus's current and voltage for the cost of
+    /// transport.
+    pub fn battery(&mut self, msg: &BatteryState) {
+        self.counters.battery += 1;
+        let stamp_ns = msg.header.stamp.nanos();
+        let (current, voltage) = (f64::from(msg.current).abs(), f64::from(msg.voltage));
+        if stamp_ns == 0 || !current.is_finite() || !voltage.is_finite() {
+            self.counters.malformed += 1;
+            return;
+        }
+        let t = stamp_ns as f64 * 1e-9;
+        if self.battery_last_s.is_some_and(|l| t < l) {
+            self.counters.out_of_order += 1;
+            return;
+        }
+        self.battery_last_s = Some(t);
+        self.battery.push_back((t, current, voltage));
+    }
+
+    /// Time has passed on the caller's clock without a message: once the joint states have
+    /// been silent for [`NodeSettings::silence_s`], the silence is reported (once until they
+    /// resume), and the gait is held.
+    pub fn idle(&mut self, now_receipt_s: f64) -> Option<Silence> {
+        let last = self.last_receipt_s?;
+        let silent_for_s = now_receipt_s - last;
+        if self.silent || silent_for_s < self.settings.silence_s {
+            return None;
+        }
+        self.silent = true;
+        self.counters.silences += 1;
+        let stamp = Time::from_secs_f64(self.now_s.unwrap_or(0.0));
+        let header = self.header(stamp);
+        let gait = self.adapter.as_mut().map(|a| {
+            a.hold();
+            let mut g = a.last.clone();
+            g.header = header.clone();
+            g
+        });
+        let status = DiagnosticStatus {
+            level: DiagnosticStatus::STALE,
+            name: "terrastride: terrain".to_string(),
+            message: format!("no joint states for {silent_for_s:.1} s; gait held"),
+            hardware_id: self.settings.map.name.clone(),
+            values: self.counter_values(),
+        };
+        Some(Silence {
+            silent_for_s,
+            gait,
+            diagnostics: DiagnosticArray {
+                header: self.header(stamp),
+                status: vec![status],
+            },
+        })
+    }
+
+    fn header(&self, stamp: Time) -> Header {
+        Header {
+            stamp,
+            frame_id: self.settings.frame_id.clone(),
+        }
+    }
+
+    fn cycle(&mut self, c: ReplayCycle) -> NodeOutput {
+        self.counters.cycles += 1;
+        let map = &self.settings.map;
+        let (start_s, period_s) = c
+            .reference
+            .map_or((f64::NAN, f64::NAN), |r| (r.start_s, r.period_s()));
+        if period_s.is_finite() {
+            self.periods_s.push_back(period_s);
+            if self.periods_s.len() > FREQUENCY_CYCLES {
+                self.periods_s.pop_front();
+            }
+        }
+        let end_s = start_s + period_s;
+        let stamp = Time::from_secs_f64(if end_s.is_finite() {
+            end_s
+        } else {
+            self.now_s.unwrap_or(0.0)
+        });
+        let characteristics = TerrainCharacteristics {
+            header: self.header(stamp),
+            cycle: c.characteristics.cycle,
+            reference_detected: c.reference.is_some(),
+            cycle_start_s: start_s,
+            period_s,
+            distance_m: c.distance_m.unwrap_or(f64::NAN),
+            robot: leg_message("robot", &c.characteristics.robot),
+            legs: map
+                .legs
+                .iter()
+                .zip(&c.characteristics.legs)
+                .map(|(l, v)| leg_message(&l.name, v))
+                .collect(),
+        };
+        let frequency_hz = median(self.periods_s.iter().copied()).map_or(f64::NAN, |p| 1.0 / p);
+        let frame_id = self.settings.frame_id.clone();
+        let gait = if let Some(reference) = c.reference
+            && let Some(adapter) = self.adapter.as_mut()
+        {
+            let cot = adapter.wants_cot().then(|| {
+                let lead = adapter.lead_turns;
+                let to = reference.start_s + (1.0 - lead) * reference.period_s();
+                cycle_cot(
+                    &self.battery,
+                    &self.speed,
+                    reference.start_s,
+                    to,
+                    adapter.settings.mass_kg,
+                )
+            });
+            let now_s = self.now_s.unwrap_or(reference.end_s);
+            let mixed = adapter.update(
+                &c.characteristics,
+                reference.start_s,
+                period_s,
+                cot.flatten(),
+                now_s,
+            );
+            if mixed {
+                self.counters.mixed_cycles += 1;
+            }
+            let mut g = adapter.last.clone();
+            g.header = Header {
+                stamp: Time::from_secs_f64(now_s),
+                frame_id,
+            };
+            g.step_frequency_hz = frequency_hz;
+            adapter.last.step_frequency_hz = frequency_hz;
+            self.counters.gaits += 1;
+            Some(g)
+        } else {
+            None
+        };
+        // Keep a few cycles of side samples (the cost of transport reads the newest cycle).
+        let keep_from = start_s - 4.0 * period_s;
+        if keep_from.is_finite() {
+            while self.speed.front().is_some_and(|&(t, _)| t < keep_from) {
+                self.speed.pop_front();
+            }
+            while self.battery.front().is_some_and(|&(t, ..)| t < keep_from) {
+                self.battery.pop_front();
+            }
+        }
+        let diagnostics = self.diagnostics(&characteristics, gait.as_ref());
+        NodeOutput {
+            characteristics,
+            gait,
+            diagnostics,
+        }
+    }
+
+    fn counter_values(&self) -> Vec<KeyValue> {
+        let c = self.counters();
+        [
+            ("joint_states", c.joint_states),
+            ("odometry", c.odometry),
+            ("battery", c.battery),
+            ("malformed", c.malformed),
+            ("out_of_order", c.out_of_order),
+            ("cycles", c.cycles),
+            ("mixed_cycles", c.mixed_cycles),
+            ("silences", c.silences),
+        ]
+        .into_iter()
+        .map(|(k, v)| KeyValue {
+            key: k.to_string(),
+            value: v.to_string(),
+        })
+        .collect()
+    }
+
+    /// The same figures as a `diagnostic_msgs/DiagnosticArray`, for `ros2 topic echo`, rqt
+    /// and Foxglove without terrastride's messages built.
+    fn diagnostics(
+        &self,
+        t: &TerrainCharacteristics,
+        gait: Option<&GaitParameters>,
+    ) -> DiagnosticArray {
+        let kv = |k: String, v: String| KeyValue { key: k, value: v };
+        let value = |c: &msgs::Characteristic| {
+            if c.valid {
+                format!(
+                    "{:.6} [{:.6}, {:.6}] n={}",
+                    c.value, c.ci95_low, c.ci95_high, c.samples
+                )
+            } else {
+                format!("none (n={})", c.samples)
+            }
+        };
+        let mut terrain = DiagnosticStatus {
+            level: DiagnosticStatus::OK,
+            name: "terrastride: terrain".to_string(),
+            message: format!(
+                "cycle {}: slippage {} 1/(N·m), sinkage {} N·m, resistance {} N·m",
+                t.cycle,
+                short(&t.robot.slippage),
+                short(&t.robot.sinkage),
+                short(&t.robot.resistance)
+            ),
+            hardware_id: self.settings.map.name.clone(),
+            values: vec![
+                kv("cycle".into(), t.cycle.to_string()),
+                kv("period_s".into(), format!("{:.4}", t.period_s)),
+                kv("distance_m".into(), format!("{:.4}", t.distance_m)),
+            ],
+        };
+        if !t.reference_detected {
+            terrain.level = DiagnosticStatus::WARN;
+        }
+        for l in std::iter::once(&t.robot).chain(&t.legs) {
+            terrain
+                .values
+                .push(kv(format!("{}.slippage_per_nm", l.leg), value(&l.slippage)));
+            terrain
+                .values
+                .push(kv(format!("{}.sinkage_nm", l.leg), value(&l.sinkage)));
+            terrain
+                .values
+                .push(kv(format!("{}.resistance_nm", l.leg), value(&l.resistance)));
+        }
+        terrain.values.extend(self.counter_values());
+        let mut status = vec![terrain];
+        if let Some(g) = gait {
+            status.push(DiagnosticStatus {
+                level: DiagnosticStatus::OK,
+                name: "terrastride: gait".to_string(),
+                message: format!(
+                    "{}: L_H {:.1} mm, S_L {:.1} mm{}",
+                    g.objective,
+                    g.nominal_leg_height_m * 1e3,
+                    g.nominal_stride_length_m * 1e3,
+                    if g.converged { ", converged" } else { "" }
+                ),
+                hardware_id: self.settings.map.name.clone(),
+                values: vec![
+                    kv("leg_height_m".into(), format!("{:.5}", g.leg_height_m)),
+                    kv(
+                        "stride_length_m".into(),
+                        format!("{:.5}", g.stride_length_m),
+                    ),
+                    kv(
+                        "step_frequency_hz".into(),
+                        format!("{:.4}", g.step_frequency_hz),
+                    ),
+                    kv(
+                        "nominal_leg_height_m".into(),
+                        format!("{:.5}", g.nominal_leg_height_m),
+                    ),
+                    kv(
+                        "nominal_stride_length_m".into(),
+                        format!("{:.5}", g.nominal_stride_length_m),
+                    ),
+                    kv("converged".into(), g.converged.to_string()),
+                    kv("adapting".into(), g.adapting.to_string()),
+                ],
+            });
+        }
+        DiagnosticArray {
+            header: t.header.clone(),
+            status,
+        }
+    }
+}
+
+fn short(c: &msgs::Characteristic) -> String {
+    if c.valid {
+        format!("{:.4}", c.value)
+    } else {
+        "none".to_string()
+    }
+}
+
+/// One estimate as a message (NaN where the cycle gave none).
+fn characteristic_message(e: Option<&Estimate>, samples: u64) -> msgs::Characteristic {
+    match e {
+        Some(e) => msgs::Characteristic {
+            valid: true,
+            value: e.value,
+            ci95_low: e.ci95_lo,
+            ci95_high: e.ci95_hi,
+            samples: e.samples,
+        },
+        None => msgs::Characteristic {
+            valid: false,
+            value: f64::NAN,
+            ci95_low: f64::NAN,
+            ci95_high: f64::NAN,
+            samples,
+        },
+    }
+}
+
+fn leg_message(leg: &str, v: &PerCharacteristic<Option<Estimate>>) -> LegCharacteristics {
+    let m = |c: Characteristic| characteristic_message(v.get(c).as_ref(), 0);
+    LegCharacteristics {
+        leg: leg.to_string(),
+        slippage: m(Characteristic::Slippage),
+        sinkage: m(Characteristic::Sinkage),
+        resistance: m(Characteristic::Resistance),
+    }
+}
+
+fn median(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut v: Vec<f64> = v.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// The cost of transport over `[from, to)`: mean |current| and voltage of the battery
+/// samples in it, speed the mean of the odometry's in it; `None` where either has no sample
+/// there or the robot did not move.
+fn cycle_cot(
+    battery: &VecDeque<(f64, f64, f64)>,
+    speed: &VecDeque<(f64, f64)>,
+    from: f64,
+    to: f64,
+    mass_kg: f64,
+) -> Option<f64> {
+    let inside = |t: f64| t >= from && t < to;
+    let (mut n, mut i_sum, mut v_sum) = (0u32, 0.0, 0.0);
+    for &(t, i, v) in battery.iter().filter(|(t, ..)| inside(*t)) {
+        let _ = t;
+        n += 1;
+        i_sum += i;
+        v_sum += v;
+    }
+    let speeds: Vec<f64> = speed
+        .iter()
+        .filter(|(t, _)| inside(*t))
+        .map(|&(_, s)| s)
+        .collect();
+    if n == 0 || speeds.is_empty() {
+        return None;
+    }
+    let v_mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+    cost_of_transport(v_sum / f64::from(n), i_sum / f64::from(n), mass_kg, v_mean).ok()
+}
+
+/// The Dual EKF and the schedule of what was recommended when.
+struct Adapter {
+    settings: AdaptSettings,
+    /// The largest share of a period by which a leg begins a reference cycle early.
+    lead_turns: f64,
+    ekf: Option<DualEkf>,
+    /// `(robot time sent s, L_H mm, S_L mm)`, oldest first; the initial gait at −∞.
+    sent: Vec<(f64, [f64; 2])>,
+    /// Robot characteristics of the initial cycles (for the torque weights).
+    initial: Vec<PerCharacteristic<Option<f64>>>,
+    last: GaitParameters,
+}
+
+impl Adapter {
+    fn new(settings: AdaptSettings, map: &RobotMap) -> Result<Self, NodeError> {
+        settings
+            .bounds
+            .check(&settings.initial)
+            .map_err(|_| NodeError::Setting {
+                name: "initial gait",
+                value: settings.initial.leg_height_m,
+                why: "must lie inside the gait bounds",
+            })?;
+        if !(settings.mass_kg.is_finite() && settings.mass_kg > 0.0) {
+            return Err(NodeError::Setting {
+                name: "mass_kg",
+                value: settings.mass_kg,
+                why: "must be a positive mass in kg",
+            });
+        }
+        // Validate the filter's configuration now, not at the first update.
+        settings.bounds.dual_ekf_config(Objective::Cot)?;
+        let lead_turns = map
+            .leg_offsets_deg()
+            .iter()
+            .map(|o| (360.0 - o.rem_euclid(360.0)).rem_euclid(360.0) / 360.0)
+            .fold(0.0, f64::max);
+        let b = settings.bounds;
+        let initial_mm = [
+            settings.initial.leg_height_m * 1e3,
+            settings.initial.stride_m * 1e3,
+        ];
+        let last = GaitParameters {
+            header: Header::default(),
+            cycle: -1,
+            objective: settings.objective.name().to_string(),
+            leg_height_m: settings.initial.leg_height_m,
+            stride_length_m: settings.initial.stride_m,
+            step_frequency_hz: settings.initial.frequency_hz,
+            leg_height_min_m: b.leg_height_m[0],
+            leg_height_max_m: b.leg_height_m[1],
+            stride_length_min_m: b.stride_m[0],
+            stride_length_max_m: b.stride_m[1],
+            nominal_leg_height_m: settings.initial.leg_height_m,
+            nominal_stride_length_m: settings.initial.stride_m,
+            converged: false,
+            converged_at_cycle: -1,
+            adapting: false,
+        };
+        Ok(Self {
+            lead_turns,
+            ekf: None,
+            sent: vec![(f64::NEG_INFINITY, initial_mm)],
+            initial: Vec::new(),
+            last,
+            settings,
+        })
+    }
+
+    fn wants_cot(&self) -> bool {
+        self.settings.objective == ObjectiveChoice::Cot
+    }
+
+    /// The gait every leg walked in the cycle starting at `start_s` with period `period_s`,
+    /// or `None` if a recommendation arrived while its legs were starting it.
+    fn walked(&self, start_s: f64, period_s: f64) -> Option<[f64; 2]> {
+        let first_leg_start = start_s - self.lead_turns * period_s - DELIVERY_MARGIN_S;
+        let last_leg_start = start_s - DELIVERY_MARGIN_S;
+        let latched = self
+            .sent
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= first_leg_start)?;
+        let arrived_during = self
+            .sent
+            .iter()
+            .any(|(t, _)| *t > first_leg_start && *t <= last_leg_start);
+        (!arrived_during).then_some(latched.1)
+    }
+
+    /// Feed a closed cycle; `true` if it mixed two gaits.
+    fn update(
+        &mut self,
+        c: &CycleCharacteristics,
+        start_s: f64,
+        period_s: f64,
+        cot: Option<f64>,
+        now_s: f64,
+    ) -> bool {
+        let robot = c.robot.map(|_, e| e.map(|e| e.value));
+        if self.ekf.is_none() {
+            // Measuring the initial gait (cycle 0 starts from wherever the robot was).
+            if self.sent.len() == 1 && self.walked(start_s, period_s).is_some() {
+                self.initial.push(robot);
+            }
+            if self.initial.len() >= self.settings.initial_cycles.max(1) as usize {
+                self.start();
+            }
+            return false;
+        }
+        let Some(walked_mm) = self.walked(start_s, period_s) else {
+            return true;
+        };
+        let Some(ekf) = self.ekf.as_mut() else {
+            return false;
+        };
+        let characteristics = PerCharacteristic::from_fn(|k| {
+            robot.get(k).map(|value| Measurement { value, sigma: None })
+        });
+        let update = ekf.step(&CycleObservation {
+            walked_mm: &walked_mm,
+            characteristics,
+            cot: cot.map(|value| Measurement { value, sigma: None }),
+        });
+        let b = self.settings.bounds;
+        let clamp = |v_mm: f64, [lo, hi]: [f64; 2]| (v_mm * 1e-3).clamp(lo, hi);
+        let command = [
+            clamp(update.command_mm[0], b.leg_height_m),
+            clamp(update.command_mm[1], b.stride_m),
+        ];
+        self.sent
+            .push((now_s, [command[0] * 1e3, command[1] * 1e3]));
+        // Only the schedule's recent part can still be looked up.
+        if self.sent.len() > 64 {
+            self.sent.drain(..self.sent.len() - 64);
+        }
+        self.last.cycle = c.cycle;
+        self.last.leg_height_m = command[0];
+        self.last.stride_length_m = command[1];
+        self.last.nominal_leg_height_m = clamp(update.nominal_mm[0], b.leg_height_m);
+        self.last.nominal_stride_length_m = clamp(update.nominal_mm[1], b.stride_m);
+        self.last.converged = update.converged;
+        self.last.converged_at_cycle = update.converged_at_cycle.map_or(-1, |k| k as i64);
+        self.last.adapting = true;
+        false
+    }
+
+    fn start(&mut self) {
+        let objective = match self.settings.objective {
+            ObjectiveChoice::Cot => Objective::Cot,
+            ObjectiveChoice::Torque => Objective::Torque {
+                weights: PerCharacteristic::from_fn(|k| {
+                    let v: Vec<f64> = self.initial.iter().filter_map(|c| *c.get(k)).collect();
+                    let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+                    if m.is_finite() && m > 0.0 {
+                        1.0 / m
+                    } else {
+                        1.0
+                    }
+                }),
+            },
+        };
+        let initial_mm = self.sent[0].1;
+        // Validated in `new` for the same bounds; only the weights differ, and they are
+        // finite and positive.
+        if let Ok(cfg) = self.settings.bounds.dual_ekf_config(objective)
+            && let Ok(ekf) = DualEkf::new(cfg, &initial_mm)
+        {
+            self.ekf = Some(ekf);
+            self.last.adapting = true;
+        }
+    }
+
+    /// The input stopped: walk the nominal gait, without dither, until it resumes.
+    fn hold(&mut self) {
+        self.last.leg_height_m = self.last.nominal_leg_height_m;
+        self.last.stride_length_m = self.last.nominal_stride_length_m;
+        self.last.adapting = false;
+        let mm = [
+            self.last.leg_height_m * 1e3,
+            self.last.stride_length_m * 1e3,
+        ];
+        let t = self.sent.last().map_or(f64::NEG_INFINITY, |s| s.0);
+        // The hold is a recommendation like any other for the walked-gait schedule.
+        self.sent.push((t, mm));
+    }
+}
