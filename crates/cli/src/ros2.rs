@@ -348,6 +348,18 @@ fn run_dds(args: &Ros2Args, settings: NodeSettings) -> anyhow::Result<()> {
                         cycle_line(&output.characteristics, output.gait.as_ref())
                     }
                 }
+                NodeEvent::Gait(g) => {
+                    if args.json {
+                        serde_json::json!({ "gait": g }).to_string()
+                    } else {
+                        format!(
+                            "           gait L_H {:.1} mm, S_L {:.1} mm{}",
+                            g.leg_height_m * 1e3,
+                            g.stride_length_m * 1e3,
+                            if g.converged { " (converged)" } else { "" }
+                        )
+                    }
+                }
                 NodeEvent::Silence(s) => {
                     eprintln!(
                         "no joint states for {:.1} s: holding the gait until they resume",

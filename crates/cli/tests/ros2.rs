@@ -214,3 +214,143 @@ fn cyclone_dds_joint_states_give_the_characteristics_replay_gives() {
         }
     }
 }
+
+/// A walk's %c_T (Eq. 3) between its first ten cycles and its last ten, from each cycle's
+/// mean current and speed.
+fn percent_cot(walk: &Value) -> f64 {
+    let cycles = walk["cycles"].as_array().unwrap();
+    let window = |cs: &[Value]| {
+        let n = cs.len() as f64;
+        let sum = |k: &str| {
+            cs.iter()
+                .map(|c| c["energy"][k].as_f64().unwrap())
+                .sum::<f64>()
+        };
+        (sum("mean_current_a") / n, sum("speed_mps") / n)
+    };
+    let (i0, v0) = window(&cycles[..10]);
+    let (i1, v1) = window(&cycles[cycles.len() - 10..]);
+    // Eq. 3: 100 % is no change.
+    100.0 * i1 * v0 / (i0 * v1)
+}
+
+/// The loop simulator → ROS 2 → `terrastride ros2 --adapt cot` → simulator closes over real
+/// DDS traffic: on each built-in terrain the node's gait converges, and the walk's %c_T is
+/// within 5 percentage points of `adapt` on the same terrain and seed.
+#[test]
+fn the_closed_ros2_loop_adapts_as_adapt_does() {
+    for (i, terrain) in ["concrete", "carpet", "grass", "mulch"]
+        .into_iter()
+        .enumerate()
+    {
+        let domain = (150 + (std::process::id() + i as u32) % 80).to_string();
+        let node = Command::new(env!("CARGO_BIN_EXE_terrastride"))
+            .args(["ros2", "--adapt", "cot", "--json"])
+            .env("ROS_DOMAIN_ID", &domain)
+            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut node = Killed(node);
+        // Drained as the node writes, so that a full pipe never blocks it.
+        let drain = |r: Option<Box<dyn Read + Send>>| {
+            let mut r = r.unwrap();
+            std::thread::spawn(move || {
+                let mut s = String::new();
+                r.read_to_string(&mut s).unwrap();
+                s
+            })
+        };
+        let stdout = drain(node.0.stdout.take().map(|s| Box::new(s) as _));
+        let stderr = drain(node.0.stderr.take().map(|s| Box::new(s) as _));
+        let walk = Command::new(env!("CARGO_BIN_EXE_terrastride"))
+            .args([
+                "walk",
+                "--terrain",
+                terrain,
+                "--leg-height",
+                "35",
+                "--stride",
+                "80",
+            ])
+            .args(["--duration", "75", "--seed", "1", "--json"])
+            .args(["--ros2", "--follow-gait", "--clock"])
+            .env("ROS_DOMAIN_ID", &domain)
+            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .output()
+            .unwrap();
+        assert!(
+            walk.status.success(),
+            "{}",
+            String::from_utf8_lossy(&walk.stderr)
+        );
+        // The node's last cycle has closed once its input has been silent a moment.
+        std::thread::sleep(Duration::from_secs(3));
+        let pid = node.0.id().to_string();
+        assert!(
+            Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let start = Instant::now();
+        while node.0.try_wait().unwrap().is_none() {
+            assert!(start.elapsed() < GUARD, "the node did not stop on SIGTERM");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let (stdout, stderr) = (stdout.join().unwrap(), stderr.join().unwrap());
+        assert!(
+            node.0.wait().unwrap().success(),
+            "{terrain}: the node failed: {stderr}"
+        );
+        let gaits: Vec<Value> = stdout
+            .lines()
+            .map(|l| serde_json::from_str::<Value>(l).unwrap())
+            .filter_map(|v| v.get("gait").filter(|g| !g.is_null()).cloned())
+            .collect();
+        let last = gaits
+            .last()
+            .unwrap_or_else(|| panic!("{terrain}: no gait: {stderr}"));
+        assert!(
+            last["converged_at_cycle"].as_i64().unwrap() >= 0,
+            "{terrain}: the node's gait did not converge: {last}"
+        );
+
+        let walked: Value = serde_json::from_slice(&walk.stdout).unwrap();
+        let cycles = walked["cycles"].as_array().unwrap();
+        // The first ten cycles walk the initial gait: the node is measuring it.
+        for c in &cycles[..10] {
+            assert_eq!(
+                c["walked"]["leg_height_m"].as_f64(),
+                Some(0.035),
+                "{terrain}"
+            );
+            assert_eq!(c["walked"]["stride_m"].as_f64(), Some(0.080), "{terrain}");
+        }
+        let looped = percent_cot(&walked);
+        let adapt = common::terrastride(&[
+            "adapt",
+            "--terrain",
+            terrain,
+            "--objective",
+            "cot",
+            "--seed",
+            "1",
+            "--json",
+        ]);
+        assert!(
+            adapt.status.success(),
+            "{}",
+            String::from_utf8_lossy(&adapt.stderr)
+        );
+        let adapted: Value = serde_json::from_slice(&adapt.stdout).unwrap();
+        let alone = adapted["percent_cot"].as_f64().unwrap();
+        eprintln!("{terrain}: %c_T over ROS 2 {looped:.1} %, adapt {alone:.1} %");
+        assert!(
+            (looped - alone).abs() <= 5.0,
+            "{terrain}: %c_T over ROS 2 {looped:.1} % vs adapt {alone:.1} %"
+        );
+    }
+}

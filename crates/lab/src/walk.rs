@@ -91,9 +91,12 @@ pub struct FootTruthSummary {
     pub contact_fraction: f64,
 }
 
-/// One cycle of a walk: its characteristics (robot and per leg) and its energy.
+/// One cycle of a walk: the gait every leg walked in it, its characteristics (robot and per
+/// leg) and its energy.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct WalkCycle {
+    /// The gait walked (the walk's, or one received while following, `walk --follow-gait`).
+    pub walked: GaitParams,
     /// The characteristics, with 95 % intervals and sample counts.
     #[serde(flatten)]
     pub characteristics: CycleCharacteristics,
@@ -275,6 +278,7 @@ pub fn walk_on_sim(
         .into_iter()
         .filter(|r| r.cycle >= 1)
         .map(|r| WalkCycle {
+            walked: r.walked,
             characteristics: r.characteristics,
             energy: r.energy,
         })

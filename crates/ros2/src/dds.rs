@@ -332,6 +332,8 @@ pub enum NodeEvent<'a> {
         /// Receipt → published.
         latency: Duration,
     },
+    /// A recommendation held back from a cycle's leg starts was published.
+    Gait(&'a GaitParameters),
     /// The joint states stopped.
     Silence(&'a Silence),
 }
@@ -428,6 +430,10 @@ pub fn run_node(
                     output: &o,
                     latency: received.elapsed(),
                 });
+            }
+            for g in node.take_due_gaits() {
+                gait.publish(g.clone())?;
+                on_event(NodeEvent::Gait(&g));
             }
             if max_cycles.is_some_and(|m| node.counters().cycles >= m) {
                 return Ok(node.counters());

@@ -18,7 +18,13 @@
 //!   offset `o` begins reference cycle `k` a share `lead = ((360° − o) mod 360°) / 360°` of a
 //!   period early (½ for a tripod's second group), and a controller latches a new gait at
 //!   its legs' cycle starts. A cycle during whose leg starts a recommendation arrived mixed
-//!   two gaits and is not fed to the filter (counted as `mixed_cycles`).
+//!   two gaits and is not fed to the filter (counted as `mixed_cycles`). So that none
+//!   does, a recommendation computed inside that window of the coming cycle,
+//!   `(s − lead·T − margin, s]`, is held back until just after its reference start `s` and
+//!   published then ([`TerrainNode::take_due_gaits`]): it governs the cycle after. A cycle
+//!   closes some 0.7 s after its end on the PhantomX (its last leg's sections), so most
+//!   recommendations are held back about a quarter cycle; cycle `k`'s figures are walked from
+//!   cycle `k + 3`.
 //!   *Cost of transport per cycle* (`cot`): `c_T = V·Ī / (m·g·v)` (paper Eq. 2) over the part
 //!   of the cycle in which every leg walks that cycle's gait, `[start, start + (1 − lead)·T)`,
 //!   from `sensor_msgs/BatteryState` (|current|, voltage) and `nav_msgs/Odometry` (planar
@@ -53,6 +59,10 @@ use crate::msgs::{
 /// A recommendation is taken to reach the robot's controller this long after it is sent, s
 /// (a DDS hop on one host or a LAN is well under it).
 pub const DELIVERY_MARGIN_S: f64 = 0.05;
+
+/// A recommendation held back from a cycle's leg starts is published this long after the
+/// reference start, s.
+const SAFE_AFTER_START_S: f64 = 0.01;
 
 /// Cycles with a period this many times away from the median of the last ones are left out
 /// of the step frequency.
@@ -166,7 +176,9 @@ pub struct NodeCounters {
 pub struct NodeOutput {
     /// `/terrastride/characteristics`.
     pub characteristics: TerrainCharacteristics,
-    /// `/terrastride/gait`, when adapting.
+    /// `/terrastride/gait`, when adapting: the gait in force while the initial gait is
+    /// measured, then a new recommendation when it may be published at once (else it comes
+    /// later from [`TerrainNode::take_due_gaits`]).
     pub gait: Option<GaitParameters>,
     /// `/diagnostics`.
     pub diagnostics: DiagnosticArray,
@@ -198,6 +210,8 @@ pub struct TerrainNode {
     /// after it was reported.
     last_receipt_s: Option<f64>,
     silent: bool,
+    /// Recommendations due but not yet taken ([`TerrainNode::take_due_gaits`]).
+    due: Vec<GaitParameters>,
     periods_s: VecDeque<f64>,
     /// `(stamp s, planar speed m/s)`, newest last, pruned to the last few cycles.
     speed: VecDeque<(f64, f64)>,
@@ -238,6 +252,7 @@ impl TerrainNode {
             now_s: None,
             last_receipt_s: None,
             silent: false,
+            due: Vec::new(),
             periods_s: VecDeque::new(),
             speed: VecDeque::new(),
             speed_last_s: None,
@@ -307,6 +322,29 @@ impl TerrainNode {
         for c in closed {
             out.push(self.cycle(c));
         }
+        if let Some(g) = self.due_gait() {
+            self.due.push(g);
+        }
+    }
+
+    /// Recommendations that became due since the last call (held back from a cycle's leg
+    /// starts, see the module documentation), to publish on the gait topic.
+    pub fn take_due_gaits(&mut self) -> std::vec::Drain<'_, GaitParameters> {
+        self.due.drain(..)
+    }
+
+    fn due_gait(&mut self) -> Option<GaitParameters> {
+        let now_s = self.now_s?;
+        let frame_id = self.settings.frame_id.clone();
+        let g = self.adapter.as_mut()?.due(now_s)?;
+        self.counters.gaits += 1;
+        Some(GaitParameters {
+            header: Header {
+                stamp: Time::from_secs_f64(now_s),
+                frame_id,
+            },
+            ..g
+        })
     }
 
     /// One `nav_msgs/Odometry`: the body's planar speed for the cost of transport (and the
@@ -466,15 +504,25 @@ impl TerrainNode {
             if mixed {
                 self.counters.mixed_cycles += 1;
             }
-            let mut g = adapter.last.clone();
-            g.header = Header {
-                stamp: Time::from_secs_f64(now_s),
-                frame_id,
-            };
-            g.step_frequency_hz = frequency_hz;
             adapter.last.step_frequency_hz = frequency_hz;
-            self.counters.gaits += 1;
-            Some(g)
+            if let Some((_, g)) = adapter.pending.as_mut() {
+                g.step_frequency_hz = frequency_hz;
+            }
+            // Before adapting, the gait in force is published each cycle as it is; after, a
+            // new recommendation as soon as it is safe (now, or at `due_gait`).
+            let g = if adapter.ekf.is_none() {
+                Some(adapter.last.clone())
+            } else {
+                adapter.due(now_s)
+            };
+            g.map(|mut g| {
+                g.header = Header {
+                    stamp: Time::from_secs_f64(now_s),
+                    frame_id,
+                };
+                self.counters.gaits += 1;
+                g
+            })
         } else {
             None
         };
@@ -701,7 +749,10 @@ struct Adapter {
     sent: Vec<(f64, [f64; 2])>,
     /// Robot characteristics of the initial cycles (for the torque weights).
     initial: Vec<PerCharacteristic<Option<f64>>>,
+    /// The recommendation in force (the last published).
     last: GaitParameters,
+    /// The next recommendation and when it may be published (robot time, s).
+    pending: Option<(f64, GaitParameters)>,
 }
 
 impl Adapter {
@@ -756,6 +807,7 @@ impl Adapter {
             sent: vec![(f64::NEG_INFINITY, initial_mm)],
             initial: Vec::new(),
             last,
+            pending: None,
             settings,
         })
     }
@@ -768,7 +820,7 @@ impl Adapter {
     /// or `None` if a recommendation arrived while its legs were starting it.
     fn walked(&self, start_s: f64, period_s: f64) -> Option<[f64; 2]> {
         let first_leg_start = start_s - self.lead_turns * period_s - DELIVERY_MARGIN_S;
-        let last_leg_start = start_s - DELIVERY_MARGIN_S;
+        let last_leg_start = start_s;
         let latched = self
             .sent
             .iter()
@@ -821,21 +873,51 @@ impl Adapter {
             clamp(update.command_mm[0], b.leg_height_m),
             clamp(update.command_mm[1], b.stride_m),
         ];
+        let mut next = self.last.clone();
+        next.cycle = c.cycle;
+        next.leg_height_m = command[0];
+        next.stride_length_m = command[1];
+        next.nominal_leg_height_m = clamp(update.nominal_mm[0], b.leg_height_m);
+        next.nominal_stride_length_m = clamp(update.nominal_mm[1], b.stride_m);
+        next.converged = update.converged;
+        next.converged_at_cycle = update.converged_at_cycle.map_or(-1, |k| k as i64);
+        next.adapting = true;
+        self.pending = Some((self.safe_time(now_s, start_s, period_s), next));
+        false
+    }
+
+    /// The first moment from `now_s` at which a recommendation reaches every leg before
+    /// the same cycle start, given the cycle starting at `start_s` with period `period_s`:
+    /// `now_s` itself, or just after the next reference start when `now_s` falls where some
+    /// legs would latch it for the coming cycle and others not, `(s − lead·T − margin, s]`.
+    fn safe_time(&self, now_s: f64, start_s: f64, period_s: f64) -> f64 {
+        if !(period_s.is_finite() && period_s > 0.0) {
+            return now_s;
+        }
+        let k = ((now_s - start_s) / period_s).ceil();
+        let next_start = start_s + k * period_s;
+        if now_s > next_start - self.lead_turns * period_s - DELIVERY_MARGIN_S {
+            next_start + SAFE_AFTER_START_S
+        } else {
+            now_s
+        }
+    }
+
+    /// The pending recommendation, if it is due at `now_s`: it is then the one in force
+    /// (the schedule records it as sent now).
+    fn due(&mut self, now_s: f64) -> Option<GaitParameters> {
+        if self.pending.as_ref().is_none_or(|(due, _)| now_s < *due) {
+            return None;
+        }
+        let (_, g) = self.pending.take()?;
         self.sent
-            .push((now_s, [command[0] * 1e3, command[1] * 1e3]));
+            .push((now_s, [g.leg_height_m * 1e3, g.stride_length_m * 1e3]));
         // Only the schedule's recent part can still be looked up.
         if self.sent.len() > 64 {
             self.sent.drain(..self.sent.len() - 64);
         }
-        self.last.cycle = c.cycle;
-        self.last.leg_height_m = command[0];
-        self.last.stride_length_m = command[1];
-        self.last.nominal_leg_height_m = clamp(update.nominal_mm[0], b.leg_height_m);
-        self.last.nominal_stride_length_m = clamp(update.nominal_mm[1], b.stride_m);
-        self.last.converged = update.converged;
-        self.last.converged_at_cycle = update.converged_at_cycle.map_or(-1, |k| k as i64);
-        self.last.adapting = true;
-        false
+        self.last = g;
+        Some(self.last.clone())
     }
 
     fn start(&mut self) {
@@ -866,6 +948,7 @@ impl Adapter {
 
     /// The input stopped: walk the nominal gait, without dither, until it resumes.
     fn hold(&mut self) {
+        self.pending = None;
         self.last.leg_height_m = self.last.nominal_leg_height_m;
         self.last.stride_length_m = self.last.nominal_stride_length_m;
         self.last.adapting = false;

@@ -9,7 +9,7 @@ use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_logs::map::{QUADRUPED_MAP_TOML, RobotMap};
 use terrastride_logs::replay::{ReplayCycle, replay_csv};
 use terrastride_logs::synth::{SynthConfig, SynthLoads, SynthLog};
-use terrastride_ros2::msgs::{Header, JointState, Time};
+use terrastride_ros2::msgs::{GaitParameters, Header, JointState, Time};
 use terrastride_ros2::node::{
     AdaptSettings, NodeOutput, NodeSettings, ObjectiveChoice, TerrainNode,
 };
@@ -100,11 +100,23 @@ fn node(adapt: Option<AdaptSettings>) -> TerrainNode {
 }
 
 fn run(node: &mut TerrainNode, msgs: &[JointState]) -> Vec<NodeOutput> {
+    run_with_gaits(node, msgs).0
+}
+
+/// The cycles, and every recommendation published (with a cycle or held back).
+fn run_with_gaits(
+    node: &mut TerrainNode,
+    msgs: &[JointState],
+) -> (Vec<NodeOutput>, Vec<GaitParameters>) {
     let mut out = Vec::new();
+    let mut gaits = Vec::new();
     for (i, m) in msgs.iter().enumerate() {
+        let before = out.len();
         node.joint_state(m, i as f64 * 1e-3, &mut out);
+        gaits.extend(out[before..].iter().filter_map(|o| o.gait.clone()));
+        gaits.extend(node.take_due_gaits());
     }
-    out
+    (out, gaits)
 }
 
 fn replayed(csv: &str) -> Vec<ReplayCycle> {
@@ -241,11 +253,11 @@ proptest! {
         let loads = SynthLoads { resistance_nm: resistance, support_nm: support, lift_nm: 0.5, sinkage_nm: sinkage };
         let (_, msgs) = log(clean(seed, loads));
         let mut n = node(Some(adapt(ObjectiveChoice::Torque)));
-        let out = run(&mut n, &msgs);
-        let gaits: Vec<_> = out.iter().filter_map(|o| o.gait.as_ref()).collect();
-        prop_assert_eq!(gaits.len(), out.len());
+        let (out, gaits) = run_with_gaits(&mut n, &msgs);
+        prop_assert!(gaits.len() + 2 >= out.len(), "{} gaits for {} cycles", gaits.len(), out.len());
         prop_assert!(gaits.iter().any(|g| g.adapting), "never adapted");
-        for g in gaits {
+        prop_assert_eq!(n.counters().mixed_cycles, 0);
+        for g in &gaits {
             for (v, lo, hi) in [
                 (g.leg_height_m, g.leg_height_min_m, g.leg_height_max_m),
                 (g.nominal_leg_height_m, g.leg_height_min_m, g.leg_height_max_m),
@@ -262,8 +274,8 @@ proptest! {
 fn silence_is_reported_once_and_holds_the_nominal_gait() {
     let (_, msgs) = log(clean(5, SynthLoads::default()));
     let mut n = node(Some(adapt(ObjectiveChoice::Torque)));
-    let out = run(&mut n, &msgs);
-    let last = out.last().unwrap().gait.clone().unwrap();
+    let (_, gaits) = run_with_gaits(&mut n, &msgs);
+    let last = gaits.last().unwrap().clone();
     assert!(last.adapting);
     let end = msgs.len() as f64 * 1e-3;
     assert!(
