@@ -403,3 +403,53 @@ fn adapt_on_a_course_does_not_report_a_cot_ratio_across_two_grounds() {
         );
     }
 }
+
+/// ROS 2 settings that cannot work are refused before any traffic, naming the setting; a
+/// build without the `ros2` feature says how to get one.
+#[test]
+fn ros2_settings_that_cannot_work_are_refused() {
+    let node = |env: &[(&str, &str)], args: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_terrastride"));
+        c.arg("ros2").args(args).env_remove("ROS_DOMAIN_ID");
+        c.env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE");
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        assert!(!o.status.success(), "{env:?} {args:?} exits non-zero");
+        stderr(&o)
+    };
+    // An initial gait outside the bounds, and cot without its inputs: refused in any build.
+    let e = node(&[], &["--adapt", "torque", "--initial-gait", "70:80"]);
+    assert!(
+        e.contains("--initial-gait 70:80 mm outside the bounds"),
+        "{e}"
+    );
+    let e = node(&[], &["--adapt", "cot", "--battery", "none"]);
+    assert!(
+        e.contains("--adapt cot needs the odometry and the battery state"),
+        "{e}"
+    );
+    if cfg!(feature = "ros2") {
+        let e = node(&[("ROS_DOMAIN_ID", "233")], &["--max-cycles", "1"]);
+        assert!(
+            e.contains("ROS_DOMAIN_ID=\"233\" is not a domain id"),
+            "{e}"
+        );
+        let e = node(
+            &[("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")],
+            &["--max-cycles", "1"],
+        );
+        assert!(e.contains("ROS_AUTOMATIC_DISCOVERY_RANGE=\"OFF\""), "{e}");
+    } else {
+        let e = node(&[], &[]);
+        assert!(e.contains("build with `--features ros2`"), "{e}");
+        let o = terrastride(&walk("1", &["--ros2"]));
+        assert!(!o.status.success());
+        assert!(
+            stderr(&o).contains("--ros2: this build has no ROS 2"),
+            "{}",
+            stderr(&o)
+        );
+    }
+}

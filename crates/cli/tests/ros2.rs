@@ -49,9 +49,10 @@ fn peer_python() -> PathBuf {
     p
 }
 
-/// A domain of this test process's own, so that parallel runs on one host do not meet.
+/// A domain of this test process's own (100–149), so that parallel runs on one host do not
+/// meet; the loop test's are 150–229.
 fn domain() -> String {
-    (100 + std::process::id() % 100).to_string()
+    (100 + std::process::id() % 50).to_string()
 }
 
 /// The synthetic quadruped's samples as a wide CSV with integer-nanosecond times (so that
@@ -243,7 +244,7 @@ fn the_closed_ros2_loop_adapts_as_adapt_does() {
         .into_iter()
         .enumerate()
     {
-        let domain = (150 + (std::process::id() + i as u32) % 80).to_string();
+        let domain = (150 + (std::process::id() % 20) * 4 + i as u32).to_string();
         let node = Command::new(env!("CARGO_BIN_EXE_terrastride"))
             .args(["ros2", "--adapt", "cot", "--json"])
             .env("ROS_DOMAIN_ID", &domain)
@@ -347,7 +348,12 @@ fn the_closed_ros2_loop_adapts_as_adapt_does() {
         );
         let adapted: Value = serde_json::from_slice(&adapt.stdout).unwrap();
         let alone = adapted["percent_cot"].as_f64().unwrap();
-        eprintln!("{terrain}: %c_T over ROS 2 {looped:.1} %, adapt {alone:.1} %");
+        eprintln!(
+            "{terrain}: %c_T over ROS 2 {looped:.1} %, adapt {alone:.1} %; converged at cycle {}, L_H {:.1} mm, S_L {:.1} mm",
+            last["converged_at_cycle"],
+            last["nominal_leg_height_m"].as_f64().unwrap() * 1e3,
+            last["nominal_stride_length_m"].as_f64().unwrap() * 1e3
+        );
         assert!(
             (looped - alone).abs() <= 5.0,
             "{terrain}: %c_T over ROS 2 {looped:.1} % vs adapt {alone:.1} %"

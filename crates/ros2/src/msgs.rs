@@ -448,7 +448,8 @@ pub struct GaitParameters {
     pub nominal_stride_length_m: f64,
     /// Whether the filter's convergence test holds.
     pub converged: bool,
-    /// The first cycle at which it held, -1 before.
+    /// The cycle (as in [`TerrainCharacteristics::cycle`]) whose update first passed the
+    /// convergence test, -1 before.
     pub converged_at_cycle: i64,
     /// False when the node holds the gait: its input stopped, or it is still measuring the
     /// initial gait.

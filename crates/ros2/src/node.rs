@@ -753,6 +753,8 @@ struct Adapter {
     last: GaitParameters,
     /// The next recommendation and when it may be published (robot time, s).
     pending: Option<(f64, GaitParameters)>,
+    /// The node's cycle whose update first passed the convergence test.
+    converged_at: Option<i64>,
 }
 
 impl Adapter {
@@ -808,6 +810,7 @@ impl Adapter {
             initial: Vec::new(),
             last,
             pending: None,
+            converged_at: None,
             settings,
         })
     }
@@ -880,7 +883,10 @@ impl Adapter {
         next.nominal_leg_height_m = clamp(update.nominal_mm[0], b.leg_height_m);
         next.nominal_stride_length_m = clamp(update.nominal_mm[1], b.stride_m);
         next.converged = update.converged;
-        next.converged_at_cycle = update.converged_at_cycle.map_or(-1, |k| k as i64);
+        if update.converged_at_cycle.is_some() && self.converged_at.is_none() {
+            self.converged_at = Some(c.cycle);
+        }
+        next.converged_at_cycle = self.converged_at.unwrap_or(-1);
         next.adapting = true;
         self.pending = Some((self.safe_time(now_s, start_s, period_s), next));
         false

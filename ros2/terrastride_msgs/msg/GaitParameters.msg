@@ -23,7 +23,8 @@ float64 stride_length_max_m
 float64 nominal_leg_height_m
 float64 nominal_stride_length_m
 # Whether the filter's convergence test holds (the nominal gait moved less than 0.5 % of
-# its range for 3 cycles), and the first cycle at which it held (-1 before).
+# its range for 3 cycles), and the cycle (as in TerrainCharacteristics.cycle) whose update
+# first passed it (-1 before).
 bool converged
 int64 converged_at_cycle
 # False while the node holds the gait: it is still measuring the gait first walked, or its
