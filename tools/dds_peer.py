@@ -94,6 +94,15 @@ class TerrainCharacteristics(
     legs: sequence[LegCharacteristics]
 
 
+@dataclass
+class NotAJointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    """What a broken or mismatched publisher might send under JointState's name: a header
+    and a count where the names should be, so that the names' sequence runs off the end."""
+
+    header: Header
+    count: uint32
+
+
 def messages(path):
     """One JointState per CSV row: the joints with a cell in it, NaN for a missing signal."""
     with open(path, newline="") as f:
@@ -166,6 +175,12 @@ def main():
     ap.add_argument("--expect", type=int, required=True, help="characteristics to wait for")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait in all")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    ap.add_argument(
+        "--malformed",
+        type=int,
+        default=0,
+        help="also publish this many undecodable messages under JointState's name, first",
+    )
     a = ap.parse_args()
 
     dp = DomainParticipant(a.domain)
@@ -190,6 +205,20 @@ def main():
     else:
         sys.exit("dds_peer: terrastride's node was not discovered (publication or subscription)")
     print("dds_peer: matched", file=sys.stderr, flush=True)
+    # Matched here is matched on this side; a volatile reader that has not yet matched this
+    # writer on its own side would miss the first samples. Give discovery a moment.
+    settle = 1.0
+    time.sleep(settle)
+    if a.malformed:
+        # A participant of its own: one participant cannot hold two types on one topic.
+        bad_dp = DomainParticipant(a.domain)
+        bad = DataWriter(bad_dp, Topic(bad_dp, "rt/joint_states", NotAJointState), qos=reliable)
+        while time.monotonic() < deadline and bad.get_publication_matched_status().current_count == 0:
+            time.sleep(0.05)
+        time.sleep(settle)
+        for i in range(a.malformed):
+            bad.write(NotAJointState(header=Header(stamp=Time(sec=1, nanosec=i), frame_id="x"), count=1000))
+        time.sleep(0.5)
 
     received = 0
     sent = 0

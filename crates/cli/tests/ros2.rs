@@ -2,7 +2,8 @@
 //! Cyclone DDS (PyPI's `cyclonedds`, installed by `scripts/dds-peer.sh`) publishes
 //! `sensor_msgs/msg/JointState` as a ROS 2 node does and receives the node's
 //! `terrastride_msgs/msg/TerrainCharacteristics`; the figures must equal `terrastride replay`
-//! of the same samples from a CSV file. Built with
+//! of the same samples from a CSV file, and undecodable messages under JointState's name are
+//! counted and skipped. Built with
 //! `cargo test --workspace --features terrastride/ros2 --test ros2`.
 #![cfg(feature = "ros2")]
 
@@ -150,6 +151,8 @@ fn cyclone_dds_joint_states_give_the_characteristics_replay_gives() {
             &expect.to_string(),
         ])
         .args(["--timeout", &GUARD.as_secs().to_string()])
+        // Undecodable messages under JointState's name, before the samples.
+        .args(["--malformed", "5"])
         .env("ROS_DOMAIN_ID", domain())
         .output()
         .unwrap();
@@ -174,6 +177,18 @@ fn cyclone_dds_joint_states_give_the_characteristics_replay_gives() {
         node.0.wait().unwrap().success(),
         "the node failed: {node_err}"
     );
+    // The undecodable messages were counted and skipped, and changed no figure below.
+    let mut node_out = String::new();
+    node.0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut node_out)
+        .unwrap();
+    let summary: Value = serde_json::from_str(node_out.lines().last().unwrap()).unwrap();
+    let counters = &summary["summary"]["counters"];
+    assert_eq!(counters["malformed"], 5, "{summary}");
+    assert_eq!(counters["out_of_order"], 0, "{summary}");
 
     let received: Vec<Value> = String::from_utf8_lossy(&peer.stdout)
         .lines()
