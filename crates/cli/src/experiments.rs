@@ -535,8 +535,11 @@ fn print_adapt(
     match r.convergence_time_s {
         Some(t) => writeln!(
             out,
-            "converged     after {t:.1} s ({} filter updates; adapted for {:.1} s)",
-            r.adapt_cycles, r.adaptation_time_s
+            "converged     after {t:.1} s, {} cycles ({} filter updates; adapted for {:.1} s)",
+            r.convergence_cycles
+                .map_or_else(|| "?".to_string(), |n| n.to_string()),
+            r.adapt_cycles,
+            r.adaptation_time_s
         )?,
         None => writeln!(
             out,

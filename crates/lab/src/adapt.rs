@@ -153,6 +153,10 @@ pub struct AdaptReport {
     pub converged: bool,
     /// Plant time from the start of adaptation to convergence, s.
     pub convergence_time_s: Option<f64>,
+    /// Filter updates from the start of adaptation to convergence, the converging one
+    /// included (gait cycles: one update a cycle).
+    #[serde(default)]
+    pub convergence_cycles: Option<u32>,
     /// Filter updates made.
     pub adapt_cycles: u32,
     /// Plant time from the start of adaptation to the switch to the adapted gait, s.
@@ -302,6 +306,7 @@ struct AdaptStages<'s, F: FnMut(f64)> {
     torque_weights: Option<PerCharacteristic<f64>>,
     adapt_cycles: u32,
     convergence_time_s: Option<f64>,
+    convergence_cycles: Option<u32>,
     adaptation_time_s: f64,
     converged: bool,
     events: Vec<(String, u32)>,
@@ -380,6 +385,7 @@ impl<F: FnMut(f64)> Stages for AdaptStages<'_, F> {
                 count_events(&mut self.events, &u.events);
                 if u.converged && self.convergence_time_s.is_none() {
                     self.convergence_time_s = Some(now_s - started_s);
+                    self.convergence_cycles = Some(self.adapt_cycles);
                 }
                 let done_converged = u.converged_at_cycle.is_some()
                     && self.adapt_cycles >= self.spec.min_adapt_cycles;
@@ -438,6 +444,7 @@ pub fn run_trial<P: Plant>(
         torque_weights: None,
         adapt_cycles: 0,
         convergence_time_s: None,
+        convergence_cycles: None,
         adaptation_time_s: 0.0,
         converged: false,
         events: Vec::new(),
@@ -479,6 +486,7 @@ pub fn run_trial<P: Plant>(
             .map_err(LabError::PercentCostOfTransport)?,
         converged: stages.converged,
         convergence_time_s: stages.convergence_time_s,
+        convergence_cycles: stages.convergence_cycles,
         adapt_cycles: stages.adapt_cycles,
         adaptation_time_s: stages.adaptation_time_s,
         filter_events: stages.events,

@@ -149,6 +149,9 @@ pub struct AdaptStats {
     /// Median and worst convergence time, s (a trial that did not converge counts as its
     /// full adaptation time).
     pub convergence_s: (f64, f64),
+    /// Median and worst convergence in gait cycles (filter updates; a trial that did not
+    /// converge counts with all its updates).
+    pub convergence_cycles: (f64, f64),
     /// Trials that converged.
     pub converged: usize,
     /// Median and worst gap of the adapted c_T over the optimum's, percent.
@@ -184,6 +187,10 @@ pub fn adapt_stats(results: &ReproduceResults) -> Vec<AdaptStats> {
             }
             let pct: Vec<f64> = trials.iter().map(|r| r.percent_cot).collect();
             let conv: Vec<f64> = trials.iter().map(|r| convergence_or_full(r)).collect();
+            let conv_cycles: Vec<f64> = trials
+                .iter()
+                .map(|r| f64::from(r.convergence_cycles.unwrap_or(r.adapt_cycles)))
+                .collect();
             let gap: Vec<f64> = trials
                 .iter()
                 .map(|r| {
@@ -202,6 +209,7 @@ pub fn adapt_stats(results: &ReproduceResults) -> Vec<AdaptStats> {
                 n: trials.len(),
                 percent_cot: (median(&mut pct.clone()), worst(&pct)),
                 convergence_s: (median(&mut conv.clone()), worst(&conv)),
+                convergence_cycles: (median(&mut conv_cycles.clone()), worst(&conv_cycles)),
                 converged: trials.iter().filter(|r| r.converged).count(),
                 gap_percent: (median(&mut gap.clone()), worst(&gap)),
                 adapted: (median(&mut lh), median(&mut sl), median(&mut ia)),
@@ -273,9 +281,11 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
             format!("{} / {}", f1(st.percent_cot.0), f1(st.percent_cot.1)),
             yes(st.percent_cot.1 < 100.0),
             format!(
-                "{} / {} ({} of {} converged)",
+                "{} / {} ({:.0} / {:.0} cycles; {} of {} converged)",
                 f1(st.convergence_s.0),
                 f1(st.convergence_s.1),
+                st.convergence_cycles.0,
+                st.convergence_cycles.1,
                 st.converged,
                 st.n
             ),
@@ -290,7 +300,7 @@ pub fn build(results: &ReproduceResults) -> (Vec<Block>, Vec<Figure>) {
             "objective".into(),
             "%c_T median / worst".into(),
             "< 100 %".into(),
-            "convergence s, median / worst".into(),
+            "convergence s (cycles), median / worst".into(),
             "≤ 42.92 s".into(),
             "c_T over optimum %, median / worst".into(),
             "≤ 10 %".into(),

@@ -171,6 +171,18 @@ fn same_seed_gives_a_bit_identical_trial_and_each_cycle_walks_one_commanded_gait
     let w = a.torque_weights.unwrap();
     assert!(w.resistance > 1.0 && w.slippage > 0.0 && w.slippage < 1.0);
     assert!(a.percent_cot.is_finite() && a.percent_cot > 0.0);
+    // Convergence in cycles is the count of updates up to the converging one: one a cycle,
+    // so at 1 Hz it is the convergence time in seconds, give or take the update's place in
+    // its cycle.
+    match (a.convergence_time_s, a.convergence_cycles) {
+        (Some(t), Some(n)) => {
+            assert!(n >= 1 && n <= a.adapt_cycles, "{n} of {}", a.adapt_cycles);
+            let f = spec.initial.frequency_hz;
+            assert!((t * f - f64::from(n)).abs() <= 1.0, "{t} s vs {n} cycles");
+        }
+        (None, None) => assert!(!a.converged),
+        other => panic!("convergence time and cycles disagree: {other:?}"),
+    }
 }
 
 #[test]
