@@ -380,12 +380,32 @@ pub struct AdaptArgs {
     streams: StreamArgs,
     #[command(flatten)]
     ros2: crate::ros2::SimRos2Args,
+    /// Detect terrain changes and re-adapt on each patch (on by default for a terrain file
+    /// with [[patches]]): windows and %c_T per patch, detection delay and re-convergence time.
+    /// Needs --objective cot.
+    #[arg(long, overrides_with = "no_detect_changes")]
+    detect_changes: bool,
+    /// Adapt once over the whole terrain, even a course (%c_T is then refused if its windows
+    /// walked different patches).
+    #[arg(long)]
+    no_detect_changes: bool,
+    /// With change detection: the longest walk, s.
+    #[arg(long, value_name = "S", default_value_t = 200.0)]
+    course_duration: f64,
 }
 
 /// Run `adapt`.
 pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
     let sim = args.engine.simulator(args.seed)?;
     let terrain = args.terrain.load()?;
+    let detect = if args.no_detect_changes {
+        false
+    } else {
+        args.detect_changes || terrain.patches.len() > 1
+    };
+    if detect {
+        return adapt_course(args, terrain, sim);
+    }
     let mut spec = AdaptSpec::new(args.objective.into());
     spec.initial = GaitParams {
         leg_height_m: args.leg_height * 1e-3,
@@ -464,6 +484,135 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
 
 /// On a course, %c_T is one result only if both windows walked the same patch: an error
 /// that says where each walked otherwise.
+/// `adapt --detect-changes`: the course runner on any terrain, one adaptation per patch.
+fn adapt_course(
+    args: &AdaptArgs,
+    terrain: terrastride_sim::terrain::Terrain,
+    sim: terrastride_lab::sim::Simulator,
+) -> anyhow::Result<()> {
+    use terrastride_lab::course::{CourseSpec, run_course_on};
+    if args.objective != ObjectiveArg::Cot {
+        bail!("--detect-changes adapts with --objective cot (the course runner's objective)");
+    }
+    if args.streams.record.is_some() || args.streams.live || args.ros2.ros2 {
+        bail!(
+            "--detect-changes: --record, --live and --ros2 are not offered with change detection"
+        );
+    }
+    if !(args.course_duration.is_finite()
+        && args.course_duration > 0.0
+        && args.course_duration <= 3600.0)
+    {
+        bail!(
+            "--course-duration must be in (0, 3600] s, got {}",
+            args.course_duration
+        );
+    }
+    let robot = RobotDescription::phantomx();
+    let spec = CourseSpec {
+        patches: terrain.patch_names.clone(),
+        patch_m: f64::NAN,
+        initial: GaitParams {
+            leg_height_m: args.leg_height * 1e-3,
+            stride_m: args.stride * 1e-3,
+            frequency_hz: args.frequency,
+        },
+        max_duration_s: args.course_duration,
+        window_cycles: args.window_cycles as usize,
+        ..CourseSpec::default()
+    };
+    check_gait(&robot, &spec.initial)?;
+    eprintln!(
+        "walking {} ({} patches) with change detection, at most {:.0} s",
+        terrain.name,
+        terrain.patches.len(),
+        spec.max_duration_s
+    );
+    let mut plant = terrastride_lab::sim::hexapod(terrain.clone(), sim)?;
+    let report = run_course_on(
+        &mut plant,
+        &robot,
+        &terrain,
+        &spec,
+        args.seed,
+        &mut terrastride_lab::trial::NoObserver,
+    )?;
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        return print_or_pipe(writeln!(out, "{}", serde_json::to_string_pretty(&report)?));
+    }
+    print_or_pipe(print_course(&mut out, &terrain, &report))
+}
+
+fn print_course(
+    out: &mut impl Write,
+    terrain: &terrastride_sim::terrain::Terrain,
+    r: &terrastride_lab::course::CourseReport,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "adapt on {} with change detection (cot, seed {}): {} detection(s)",
+        terrain.name,
+        r.seed,
+        r.detections.len()
+    )?;
+    writeln!(
+        out,
+        "{:<3} {:<14} {:>8} {:>9} {:>8} {:>10} {:>8} {:>8}  %c_T (windows of {} cycles)",
+        "#",
+        "patch",
+        "from x m",
+        "entered s",
+        "found +s",
+        "settled +s",
+        "L_H mm",
+        "S_L mm",
+        r.spec.window_cycles
+    )?;
+    let opt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.1}"));
+    for (i, p) in r.patches.iter().enumerate() {
+        let start = terrain.patches[i].0;
+        let found = match (i, p.entered_s, p.detected_s) {
+            (0, ..) => "start".to_string(),
+            (_, Some(e), Some(d)) => format!("{:.1}", d - e),
+            (_, Some(_), None) => "missed".to_string(),
+            _ => "—".to_string(),
+        };
+        let since = if i == 0 { Some(0.0) } else { p.detected_s };
+        let settled = since.zip(p.converged_s).map(|(a, b)| b - a);
+        let pct = match &p.windows {
+            None => "— (a window is not complete)".to_string(),
+            Some(w) if w.straddles => "not given: a window walked another patch too".to_string(),
+            Some(w) => w.percent_cot.map_or("—".into(), |v| format!("{v:.1} %")),
+        };
+        writeln!(
+            out,
+            "{:<3} {:<14} {:>8} {:>9} {:>8} {:>10} {:>8} {:>8}  {pct}",
+            i + 1,
+            p.terrain,
+            if start.is_finite() {
+                format!("{start:.1}")
+            } else {
+                "—".into()
+            },
+            opt(p.entered_s),
+            found,
+            opt(settled),
+            opt(p.adapted_mm.map(|g| g[0])),
+            opt(p.adapted_mm.map(|g| g[1])),
+        )?;
+    }
+    let false_alarms = r
+        .detections
+        .iter()
+        .filter(|d| !r.patches.iter().any(|p| p.detected_s == Some(d.time_s)))
+        .count();
+    writeln!(
+        out,
+        "found: delay from the body crossing onto the patch to the detection; settled: from the detection (the start) to convergence. False alarms: {false_alarms}."
+    )
+}
+
 fn check_one_patch(
     terrain: &terrastride_sim::terrain::Terrain,
     r: &AdaptReport,
@@ -486,8 +635,7 @@ fn check_one_patch(
     bail!(
         "{}: %c_T would compare different ground, so it is not reported: the initial window \
          walked {} (x {:.2}–{:.2} m) and the adapted window {} (x {:.2}–{:.2} m) of its {} \
-         patches. Adapt on one terrain (change detection and re-adaptation per patch run \
-         only on `reproduce`'s terrain-change course)",
+         patches. Adapt with --detect-changes for one adaptation per patch",
         terrain.name,
         span(a),
         initial[0],

@@ -376,14 +376,19 @@ fn shards_and_merges_that_make_no_run_are_refused() {
 }
 
 #[test]
-fn adapt_on_a_course_does_not_report_a_cot_ratio_across_two_grounds() {
+fn adapt_once_over_a_course_does_not_report_a_cot_ratio_across_two_grounds() {
     let course = write(
         "three-patches.toml",
         "name = \"three patches\"\n[[patches]]\nstart_x = 0.0\nbuiltin = \"concrete\"\n\
          [[patches]]\nstart_x = 0.8\nbuiltin = \"grass\"\n[[patches]]\nstart_x = 1.6\nbuiltin = \"mulch\"\n",
     );
     for json in [false, true] {
-        let mut args = vec!["adapt", "--terrain-file", course.to_str().unwrap()];
+        let mut args = vec![
+            "adapt",
+            "--terrain-file",
+            course.to_str().unwrap(),
+            "--no-detect-changes",
+        ];
         if json {
             args.push("--json");
         }
@@ -451,5 +456,84 @@ fn ros2_settings_that_cannot_work_are_refused() {
             "{}",
             stderr(&o)
         );
+    }
+}
+
+/// `adapt` on a course file (two built-ins and a terrain file as patches) detects
+/// each change soon after the crossing and re-adapts per patch; each patch's %c_T compares
+/// windows on that patch alone, and the file patch carries its file's name.
+#[test]
+fn adapt_on_a_course_file_detects_each_change_and_reports_each_patch() {
+    let dir = temp_file("course-dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mulch = include_str!("../../sim/src/terrains/mulch.toml");
+    let loose = mulch.replacen("name = \"mulch\"", "name = \"loose litter\"", 1);
+    assert_ne!(loose, mulch, "the mulch file's name line moved");
+    std::fs::write(dir.join("loose.toml"), loose).unwrap();
+    let course = dir.join("course.toml");
+    std::fs::write(
+        &course,
+        "name = \"three grounds\"\n\
+         [[patches]]\nstart_x = 0.0\nbuiltin = \"concrete\"\n\
+         [[patches]]\nstart_x = 7.0\nbuiltin = \"grass\"\n\
+         [[patches]]\nstart_x = 14.0\nfile = \"loose.toml\"\n",
+    )
+    .unwrap();
+    let o = terrastride(&[
+        "adapt",
+        "--terrain-file",
+        course.to_str().unwrap(),
+        "--seed",
+        "1",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let patches = r["patches"].as_array().unwrap();
+    let names: Vec<&str> = patches
+        .iter()
+        .map(|p| p["terrain"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["concrete", "grass", "loose litter"]);
+    for p in &patches[1..] {
+        let entered = p["entered_s"].as_f64().expect("reached the patch");
+        let detected = p["detected_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("missed: {p}"));
+        assert!(
+            detected >= entered && detected - entered <= 5.0,
+            "detected {:.1} s after the crossing: {p}",
+            detected - entered
+        );
+    }
+    for p in patches {
+        assert!(
+            p["converged_s"].as_f64().is_some(),
+            "no re-convergence: {p}"
+        );
+    }
+    assert_eq!(
+        r["detections"].as_array().unwrap().len(),
+        2,
+        "a false alarm"
+    );
+    // Each %c_T given is over one patch.
+    let given = patches
+        .iter()
+        .filter(|p| p["windows"]["percent_cot"].as_f64().is_some())
+        .count();
+    assert!(given >= 2, "{patches:?}");
+    for (i, p) in patches.iter().enumerate() {
+        let w = &p["windows"];
+        if w.is_null() || w["straddles"] == true {
+            continue;
+        }
+        let traj = r["trajectory"].as_array().unwrap();
+        for key in ["after_change", "converged"] {
+            let [a, b] = [w[key][0].as_u64().unwrap(), w[key][1].as_u64().unwrap()];
+            for c in &traj[a as usize..=b as usize] {
+                assert_eq!(c["patch"].as_u64(), Some(i as u64), "{key} of patch {i}");
+            }
+        }
     }
 }

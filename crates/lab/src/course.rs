@@ -17,6 +17,7 @@ use std::ops::ControlFlow;
 
 use serde::{Deserialize, Serialize};
 use terrastride_core::characteristics::Characteristic;
+use terrastride_core::cot::{WindowMeans, percent_cost_of_transport};
 use terrastride_core::dual_ekf::{DualEkfConfig, Objective};
 use terrastride_gait::controller::CycleRecord;
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
@@ -53,6 +54,13 @@ pub struct CourseSpec {
     /// Controller period, s.
     #[serde(default = "default_control_period_s")]
     pub control_period_s: f64,
+    /// Cycles in each of a patch's two windows ([`PatchWindows`]).
+    #[serde(default = "default_window_cycles")]
+    pub window_cycles: usize,
+}
+
+fn default_window_cycles() -> usize {
+    5
 }
 
 fn default_settle_s() -> f64 {
@@ -76,6 +84,7 @@ impl Default for CourseSpec {
                 frequency_hz: 1.0,
             },
             baseline_cycles: 8,
+            window_cycles: default_window_cycles(),
             threshold_sd: 4.0,
             threshold_log: 0.2,
             max_duration_s: 200.0,
@@ -98,6 +107,25 @@ pub struct PatchReport {
     pub converged_s: Option<f64>,
     /// Nominal gait at convergence, mm.
     pub adapted_mm: Option<[f64; 2]>,
+    /// %c_T on this patch: its first cycles after the change (or the start) against as many
+    /// cycles after it converged, both on this patch alone (`None` where either window is
+    /// not complete on it).
+    #[serde(default)]
+    pub windows: Option<PatchWindows>,
+}
+
+/// The two windows of a patch and Eq. 3 between them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PatchWindows {
+    /// Cycles `[first, last]` (trajectory indices) of the window after the change.
+    pub after_change: [usize; 2],
+    /// Cycles `[first, last]` of the window after convergence.
+    pub converged: [usize; 2],
+    /// Whether a window's cycles walked on another patch too: then no %c_T is given, as it
+    /// would compare two terrains.
+    pub straddles: bool,
+    /// Eq. 3 between them, percent (100 = no change); `None` where `straddles`.
+    pub percent_cot: Option<f64>,
 }
 
 /// A false alarm or a detection.
@@ -141,6 +169,13 @@ pub struct CoursePoint {
     pub resistance: Option<f64>,
     /// Robot sinkage, N·m.
     pub sinkage: Option<f64>,
+    /// The patch the body was on as the cycle closed.
+    #[serde(default)]
+    pub patch: usize,
+    /// Mean bus current and ground-truth speed of the cycle (its clean first half), A and
+    /// m/s.
+    #[serde(default)]
+    pub energy: Option<[f64; 2]>,
 }
 
 #[derive(Default)]
@@ -194,10 +229,11 @@ pub fn course_terrain<S: AsRef<str>>(names: &[S], patch_m: f64) -> Result<Terrai
         };
         patches.push((start, s));
     }
-    let names: Vec<&str> = names.iter().map(AsRef::as_ref).collect();
+    let names: Vec<String> = names.iter().map(|n| n.as_ref().to_string()).collect();
     Ok(Terrain {
         name: names.join(" → "),
         patches,
+        patch_names: names,
     })
 }
 
@@ -209,6 +245,7 @@ pub fn course(spec: &CourseSpec) -> Result<Terrain, LabError> {
 /// The stage logic of a course walk: patches entered, convergence, detection, restarts.
 struct CourseStages<'s> {
     spec: &'s CourseSpec,
+    terrain: &'s Terrain,
     ekf: DualEkfConfig,
     patches: Vec<PatchReport>,
     detections: Vec<Detection>,
@@ -227,8 +264,7 @@ impl Stages for CourseStages<'_> {
         if let Some(g) = tick.telemetry.ground_truth.last() {
             self.x = g.body_position_in_world_m[0];
         }
-        let last = self.spec.patches.len() - 1;
-        self.patch = ((self.x / self.spec.patch_m).floor().max(0.0) as usize).min(last);
+        self.patch = self.terrain.patch_at(self.x);
         if self.patches[self.patch].entered_s.is_none() {
             self.patches[self.patch].entered_s = Some(tick.now_s);
         }
@@ -254,6 +290,8 @@ impl Stages for CourseStages<'_> {
             stride_mm: r.walked.stride_m * 1e3,
             resistance: res,
             sinkage: sink,
+            patch: self.patch,
+            energy: r.energy.map(|e| [e.mean_current_a, e.speed_mps]),
         });
         let current = &mut self.patches[self.adapting_for];
         if let Some(u) = &r.update
@@ -290,7 +328,7 @@ impl Stages for CourseStages<'_> {
     }
 
     fn end_of_tick(&mut self, _: f64) -> ControlFlow<()> {
-        let last = self.spec.patches.len() - 1;
+        let last = self.terrain.patches.len() - 1;
         if self.patch == last && self.patches[last].converged_s.is_some() {
             ControlFlow::Break(())
         } else {
@@ -323,6 +361,27 @@ pub fn run_course_observed<P: Plant>(
             reason: "needs at least one patch and patch_m > 0.5 m".into(),
         });
     }
+    run_course_on(plant, robot, &course(spec)?, spec, seed, observer)
+}
+
+/// Walk `terrain`, a course of any patches (a terrain file's, say), on `plant` with the `cot`
+/// objective, detecting changes and re-adapting with `spec`'s detector; `spec.patches` and
+/// `spec.patch_m` are not used (the patches are `terrain`'s). The plant must stand on
+/// `terrain`.
+pub fn run_course_on<P: Plant>(
+    plant: &mut P,
+    robot: &RobotDescription,
+    terrain: &Terrain,
+    spec: &CourseSpec,
+    seed: u64,
+    observer: &mut dyn TrialObserver,
+) -> Result<CourseReport, LabError> {
+    if spec.window_cycles < 2 {
+        return Err(LabError::Spec {
+            field: "window_cycles",
+            reason: format!("needs at least 2 cycles, got {}", spec.window_cycles),
+        });
+    }
     let bounds = GaitBounds::for_robot(robot);
     let ekf = ekf_config(&bounds, Objective::Cot)?;
     let mut trial = Trial::new(plant, robot, spec.initial, spec.control_period_s, observer)?;
@@ -330,9 +389,10 @@ pub fn run_course_observed<P: Plant>(
     trial.start_adapting(ekf.clone())?;
     let mut stages = CourseStages {
         spec,
+        terrain,
         ekf,
-        patches: spec
-            .patches
+        patches: terrain
+            .patch_names
             .iter()
             .enumerate()
             .map(|(i, n)| PatchReport {
@@ -341,6 +401,7 @@ pub fn run_course_observed<P: Plant>(
                 detected_s: None,
                 converged_s: None,
                 adapted_mm: None,
+                windows: None,
             })
             .collect(),
         detections: Vec::new(),
@@ -351,12 +412,64 @@ pub fn run_course_observed<P: Plant>(
         adapting_for: 0,
     };
     trial.run(spec.max_duration_s, &mut stages)?;
+    let mut patches = stages.patches;
+    for (i, p) in patches.iter_mut().enumerate() {
+        p.windows = patch_windows(&stages.trajectory, i, p, spec.window_cycles);
+    }
     Ok(CourseReport {
         spec: spec.clone(),
         seed,
-        patches: stages.patches,
+        patches,
         detections: stages.detections,
         trajectory: stages.trajectory,
+    })
+}
+
+/// Patch `i`'s windows: the `n` cycles from its change's detection (the start, for the first
+/// patch), and `n` from its convergence; %c_T between them where both lie on the patch.
+fn patch_windows(
+    trajectory: &[CoursePoint],
+    i: usize,
+    p: &PatchReport,
+    n: usize,
+) -> Option<PatchWindows> {
+    let from = if i == 0 { Some(0.0) } else { p.detected_s }?;
+    let converged = p.converged_s?;
+    // Cycle 0 starts from standing: the first patch's window starts at cycle 1.
+    let first = trajectory
+        .iter()
+        .position(|c| c.time_s > from && (i > 0 || c.time_s > trajectory[0].time_s))?;
+    let settled = trajectory.iter().position(|c| c.time_s > converged)?;
+    let window = |start: usize| {
+        let end = start + n;
+        (end <= trajectory.len()).then(|| &trajectory[start..end])
+    };
+    let (a, b) = (window(first)?, window(settled)?);
+    // A window on patch i alone: each of its cycles closed there, and so did the one before
+    // (a cycle whose start was on the previous patch closes on this one).
+    let on_patch = |start: usize, w: &[CoursePoint]| {
+        w.iter().all(|c| c.patch == i) && (start == 0 || trajectory[start - 1].patch == i)
+    };
+    let straddles = !(on_patch(first, a) && on_patch(settled, b));
+    let means = |w: &[CoursePoint]| {
+        let e: Vec<[f64; 2]> = w.iter().filter_map(|c| c.energy).collect();
+        (e.len() == w.len()).then(|| WindowMeans {
+            current_a: e.iter().map(|x| x[0]).sum::<f64>() / e.len() as f64,
+            speed_m_per_s: e.iter().map(|x| x[1]).sum::<f64>() / e.len() as f64,
+        })
+    };
+    let percent_cot = if straddles {
+        None
+    } else {
+        means(a)
+            .zip(means(b))
+            .and_then(|(a, b)| percent_cost_of_transport(a, b).ok())
+    };
+    Some(PatchWindows {
+        after_change: [first, first + n - 1],
+        converged: [settled, settled + n - 1],
+        straddles,
+        percent_cot,
     })
 }
 

@@ -3,8 +3,10 @@
 //! A terrain file is TOML. A *uniform* terrain has the tables `[ground]`, `[friction]` and,
 //! optionally, `[layer]` (vegetation or loose material above the ground) and `[relief]`
 //! (uneven ground: a smooth height field and holes). A *course* is a terrain made of patches
-//! along world x: `[[patches]]` each with `start_x` (m) and either `builtin = "grass"` or its
-//! own `[patches.ground]`, `[patches.friction]`, ... tables. Every quantity is SI; the unit is
+//! along world x: `[[patches]]` each with `start_x` (m) and either `builtin = "grass"`,
+//! `file = "gravel.toml"` (a uniform terrain file, relative to the course file's folder) or
+//! its own `[patches.ground]`, `[patches.friction]`, ... tables, and optionally a `name`
+//! (default: the built-in's or the file's terrain name, else `patch N`). Every quantity is SI; the unit is
 //! part of each field's documentation below and in the built-in files (`terrains/*.toml`).
 //!
 //! What the parameters mean physically is documented in [`crate::contact`], which implements
@@ -117,6 +119,8 @@ pub struct Terrain {
     pub name: String,
     /// `(start_x in m, surface)`, sorted by start; the first patch extends to −∞.
     pub patches: Vec<(f64, Surface)>,
+    /// Each patch's name, in the order of `patches` (a uniform terrain's is its name).
+    pub patch_names: Vec<String>,
 }
 
 #[derive(Deserialize)]
@@ -132,7 +136,9 @@ struct RawSurface {
 #[serde(deny_unknown_fields)]
 struct RawPatch {
     start_x: f64,
+    name: Option<String>,
     builtin: Option<String>,
+    file: Option<String>,
     ground: Option<GroundSpec>,
     friction: Option<FrictionSpec>,
     layer: Option<LayerSpec>,
@@ -181,22 +187,32 @@ impl Terrain {
         Terrain::from_toml_str(builtin_toml(name)?, &format!("builtin:{name}"))
     }
 
-    /// Load a terrain file.
+    /// Load a terrain file (a course's `file` patches relative to its folder).
     pub fn from_file(path: &std::path::Path) -> Result<Terrain, TerrainError> {
         let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Terrain::from_toml_str(&text, &path.display().to_string())
+        Terrain::parse(&text, &path.display().to_string(), path.parent())
     }
 
-    /// Parse and validate terrain TOML; `origin` names the source in errors.
+    /// Parse and validate terrain TOML; `origin` names the source in errors. A course's
+    /// `file` patches are refused here (there is no folder to find them in): load the course
+    /// with [`Terrain::from_file`].
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Terrain, TerrainError> {
+        Terrain::parse(text, origin, None)
+    }
+
+    fn parse(
+        text: &str,
+        origin: &str,
+        folder: Option<&std::path::Path>,
+    ) -> Result<Terrain, TerrainError> {
         let raw: RawTerrain = toml::from_str(text).map_err(|source| TerrainError::Parse {
             origin: origin.to_string(),
             source: Box::new(source),
         })?;
-        let mut patches = Vec::new();
+        let mut patches: Vec<(f64, Surface, String)> = Vec::new();
         let uniform = RawSurface {
             ground: raw.ground,
             friction: raw.friction,
@@ -205,7 +221,11 @@ impl Terrain {
         };
         let has_uniform = uniform.ground.is_some() || uniform.friction.is_some();
         if raw.patches.is_empty() {
-            patches.push((f64::NEG_INFINITY, surface(uniform, origin, "")?));
+            patches.push((
+                f64::NEG_INFINITY,
+                surface(uniform, origin, "")?,
+                raw.name.clone(),
+            ));
         } else {
             if has_uniform {
                 return Err(TerrainError::Invalid(InvalidField::new(
@@ -225,42 +245,69 @@ impl Terrain {
                         "must be finite (m)",
                     )));
                 }
-                let s = match p.builtin {
-                    Some(name) => {
-                        if p.ground.is_some() || p.friction.is_some() || p.layer.is_some() {
+                let given = |what: &str| {
+                    TerrainError::Invalid(InvalidField::new(
+                        origin,
+                        format!("{prefix}{what}"),
+                        f64::NAN,
+                        "give one of `builtin`, `file` or the surface tables",
+                    ))
+                };
+                let tables = p.ground.is_some() || p.friction.is_some() || p.layer.is_some();
+                let (mut s, default_name) = match (p.builtin, p.file) {
+                    (Some(_), Some(_)) => return Err(given("file")),
+                    (Some(_), None) | (None, Some(_)) if tables => return Err(given("builtin")),
+                    (Some(name), None) => {
+                        let t = Terrain::builtin(&name)?;
+                        (t.patches[0].1, name)
+                    }
+                    (None, Some(file)) => {
+                        let Some(folder) = folder else {
                             return Err(TerrainError::Invalid(InvalidField::new(
                                 origin,
-                                format!("{prefix}builtin"),
+                                format!("{prefix}file"),
                                 f64::NAN,
-                                "give either `builtin` or the surface tables, not both",
+                                "a file patch needs the course loaded from a file",
+                            )));
+                        };
+                        let t = Terrain::from_file(&folder.join(&file))?;
+                        if t.patches.len() != 1 {
+                            return Err(TerrainError::Invalid(InvalidField::new(
+                                origin,
+                                format!("{prefix}file"),
+                                t.patches.len() as f64,
+                                "must be a uniform terrain, not a course (patches)",
                             )));
                         }
-                        let t = Terrain::builtin(&name)?;
-                        let mut s = t.patches[0].1;
-                        if let Some(r) = p.relief {
-                            s.relief = Some(r);
-                        }
-                        s
+                        (t.patches[0].1, t.name)
                     }
-                    None => surface(
-                        RawSurface {
-                            ground: p.ground,
-                            friction: p.friction,
-                            layer: p.layer,
-                            relief: p.relief,
-                        },
-                        origin,
-                        &prefix,
-                    )?,
+                    (None, None) => (
+                        surface(
+                            RawSurface {
+                                ground: p.ground,
+                                friction: p.friction,
+                                layer: p.layer,
+                                relief: p.relief,
+                            },
+                            origin,
+                            &prefix,
+                        )?,
+                        format!("patch {}", i + 1),
+                    ),
                 };
-                patches.push((p.start_x, s));
+                // A built-in's or a file's ground, with relief of the course's own.
+                if let Some(r) = p.relief {
+                    s.relief = Some(r);
+                }
+                patches.push((p.start_x, s, p.name.unwrap_or(default_name)));
             }
             patches.sort_by(|a, b| a.0.total_cmp(&b.0));
             patches[0].0 = f64::NEG_INFINITY;
         }
         Ok(Terrain {
             name: raw.name,
-            patches,
+            patch_names: patches.iter().map(|p| p.2.clone()).collect(),
+            patches: patches.into_iter().map(|(x, s, _)| (x, s)).collect(),
         })
     }
 
