@@ -420,7 +420,21 @@ fn ros2_settings_that_cannot_work_are_refused() {
         for (k, v) in env {
             c.env(k, v);
         }
-        let o = c.output().unwrap();
+        // A refusal that regressed would wait for joint states for ever: a bounded wait.
+        let mut child = c
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if start.elapsed() > Duration::from_secs(30) {
+                let _ = child.kill();
+                panic!("{env:?} {args:?} was not refused within 30 s");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let o = child.wait_with_output().unwrap();
         assert!(!o.status.success(), "{env:?} {args:?} exits non-zero");
         stderr(&o)
     };

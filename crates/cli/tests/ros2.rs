@@ -321,6 +321,15 @@ fn the_closed_ros2_loop_adapts_as_adapt_does() {
             node.0.wait().unwrap().success(),
             "{terrain}: the node failed: {stderr}"
         );
+        // Few cycles mixed two gaits (without holding recommendations back from the leg
+        // starts, 31 of 73 did), and the robot's clock ran on.
+        let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+        let counters = &summary["summary"]["counters"];
+        assert!(
+            counters["mixed_cycles"].as_u64().unwrap() * 10 <= counters["cycles"].as_u64().unwrap(),
+            "{terrain}: {counters}"
+        );
+        assert_eq!(counters["clock_resets"], 0, "{terrain}: {counters}");
         let gaits: Vec<Value> = stdout
             .lines()
             .map(|l| serde_json::from_str::<Value>(l).unwrap())
@@ -364,10 +373,12 @@ fn the_closed_ros2_loop_adapts_as_adapt_does() {
         let adapted: Value = serde_json::from_slice(&adapt.stdout).unwrap();
         let alone = adapted["percent_cot"].as_f64().unwrap();
         eprintln!(
-            "{terrain}: %c_T over ROS 2 {looped:.1} %, adapt {alone:.1} %; converged at cycle {}, L_H {:.1} mm, S_L {:.1} mm",
+            "{terrain}: %c_T over ROS 2 {looped:.1} %, adapt {alone:.1} %; converged at cycle {}, L_H {:.1} mm, S_L {:.1} mm; {} of {} cycles mixed",
             last["converged_at_cycle"],
             last["nominal_leg_height_m"].as_f64().unwrap() * 1e3,
-            last["nominal_stride_length_m"].as_f64().unwrap() * 1e3
+            last["nominal_stride_length_m"].as_f64().unwrap() * 1e3,
+            counters["mixed_cycles"],
+            counters["cycles"]
         );
         assert!(
             (looped - alone).abs() <= 5.0,

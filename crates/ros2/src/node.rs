@@ -15,11 +15,11 @@
 //!   *Which gait a cycle walked* is not in a JointState, so the node keeps the times it sent
 //!   each recommendation (robot clock: the newest joint-state stamp then) and takes a cycle
 //!   to have walked the newest one sent before every leg began that cycle: a leg with
-//!   offset `o` begins reference cycle `k` a share `lead = ((360° − o) mod 360°) / 360°` of a
-//!   period early (½ for a tripod's second group), and a controller latches a new gait at
-//!   its legs' cycle starts. A cycle during whose leg starts a recommendation arrived mixed
-//!   two gaits and is not fed to the filter (counted as `mixed_cycles`). So that none
-//!   does, a recommendation computed inside that window of the coming cycle,
+//!   offset `o` and lift-off `l` begins reference cycle `k` a share
+//!   `lead = ((o − l) mod 360°) / 360°` of a period early (the binner's step offset; ½ for a
+//!   tripod's second group), and a controller latches a new gait at its legs' lift-offs. A cycle during whose leg starts a recommendation arrived mixed
+//!   two gaits and is not fed to the filter (counted as `mixed_cycles`). So that as few as
+//!   possible do, a recommendation computed inside that window of the coming cycle,
 //!   `(s − lead·T − margin, s]`, is held back until just after its reference start `s` and
 //!   published then ([`TerrainNode::take_due_gaits`]): it governs the cycle after. A cycle
 //!   closes some 0.7 s after its end on the PhantomX (its last leg's sections), so most
@@ -31,9 +31,12 @@
 //!   speed, REP 105's child frame), as the simulator's controller measures it.
 //!   *Bounds*: the filter keeps its gait inside them; the message is clamped to them as
 //!   well, so no recommendation ever leaves them.
-//! * **Robustness.** A message that cannot be used (lengths that do not match its names, a
-//!   zero stamp, non-finite figures) is counted and skipped; so is one stamped before its
-//!   topic's newest (out of order). When joint states stop for longer than
+//! * **Robustness.** A message that cannot be used (undecodable, lengths that do not match
+//!   its names, a zero stamp, a non-finite odometry) is counted as `malformed` and skipped; a
+//!   non-finite joint value is a NaN cell of the read counters, a battery without a measured
+//!   current or voltage `battery_unmeasured`; a message stamped before its topic's newest is
+//!   `out_of_order`, and one [`CLOCK_RESET_S`] behind it a restarted clock: the node starts
+//!   afresh (`clock_resets`), rather than wait for the old clock to come back. When joint states stop for longer than
 //!   [`NodeSettings::silence_s`], [`TerrainNode::idle`] reports it once, with a `STALE`
 //!   diagnostic and the gait held (`adapting = false`, the nominal gait without dither).
 
@@ -64,9 +67,16 @@ pub const DELIVERY_MARGIN_S: f64 = 0.05;
 /// reference start, s.
 const SAFE_AFTER_START_S: f64 = 0.01;
 
-/// Cycles with a period this many times away from the median of the last ones are left out
-/// of the step frequency.
+/// The step frequency is the inverse of the median period of the last this many cycles.
 const FREQUENCY_CYCLES: usize = 8;
+
+/// A joint-state stamp this far behind the newest is a restarted clock (a robot rebooted, a
+/// simulation or a bag started again), not a late message: the node starts afresh, s.
+pub const CLOCK_RESET_S: f64 = 5.0;
+
+/// Odometry and battery samples older than this behind the newest are let go, s (the cost of
+/// transport reads the last closed cycle's).
+const SIDE_HORIZON_S: f64 = 10.0;
 
 /// What the node is set to do.
 #[derive(Clone, Debug)]
@@ -169,6 +179,12 @@ pub struct NodeCounters {
     pub gaits: u64,
     /// Times the joint states stopped for longer than the silence timeout.
     pub silences: u64,
+    /// Times the robot's clock restarted (a stamp [`CLOCK_RESET_S`] behind the newest): the
+    /// node started afresh each time.
+    pub clock_resets: u64,
+    /// Battery messages without a measured current or voltage (NaN, as the message allows),
+    /// skipped.
+    pub battery_unmeasured: u64,
 }
 
 /// What the node publishes for one closed cycle.
@@ -289,8 +305,6 @@ impl TerrainNode {
     /// cycle it closes is appended to `out`.
     pub fn joint_state(&mut self, msg: &JointState, receipt_s: f64, out: &mut Vec<NodeOutput>) {
         self.counters.joint_states += 1;
-        self.last_receipt_s = Some(receipt_s);
-        self.silent = false;
         let stamp_ns = msg.header.stamp.nanos();
         let js = JointStateMsg {
             stamp_ns,
@@ -307,11 +321,26 @@ impl TerrainNode {
         self.buf.clear();
         match self.readings.joint_state(stamp_ns, &js, &mut self.buf) {
             Ok(_) => {}
+            Err(b) if b.previous_s - b.time_s > CLOCK_RESET_S => {
+                self.restart();
+                self.counters.clock_resets += 1;
+                self.buf.clear();
+                if self
+                    .readings
+                    .joint_state(stamp_ns, &js, &mut self.buf)
+                    .is_err()
+                {
+                    return;
+                }
+            }
             Err(_) => {
                 self.counters.out_of_order += 1;
                 return;
             }
         }
+        // Only a usable message counts as the input being alive.
+        self.last_receipt_s = Some(receipt_s);
+        self.silent = false;
         let t = stamp_ns as f64 * 1e-9;
         self.now_s = Some(self.now_s.map_or(t, |n: f64| n.max(t)));
         let cycles = &mut self.cycles;
@@ -347,6 +376,29 @@ impl TerrainNode {
         })
     }
 
+    /// Start afresh after the robot's clock restarted: readings, phase, binning, the side
+    /// samples and the adaptation (its schedule's times are of the old clock).
+    fn restart(&mut self) {
+        let map = &self.settings.map;
+        self.readings = MessageReadings::new(map);
+        // `new` built both from the same map already.
+        if let Ok(r) = Replay::new(map) {
+            self.replay = r;
+        }
+        if let Some(a) = &self.settings.adapt
+            && let Ok(adapter) = Adapter::new(a.clone(), map)
+        {
+            self.adapter = Some(adapter);
+        }
+        self.now_s = None;
+        self.periods_s.clear();
+        self.speed.clear();
+        self.speed_last_s = None;
+        self.battery.clear();
+        self.battery_last_s = None;
+        self.due.clear();
+    }
+
     /// One `nav_msgs/Odometry`: the body's planar speed for the cost of transport (and the
     /// map's `speed` signal, where it has one).
     pub fn odometry(&mut self, msg: &Odometry) {
@@ -359,12 +411,22 @@ impl TerrainNode {
             return;
         }
         let t = stamp_ns as f64 * 1e-9;
-        if self.speed_last_s.is_some_and(|l| t < l) {
+        if self.speed_last_s.is_some_and(|l| t < l - CLOCK_RESET_S) {
+            // Its clock restarted (the joint states' restart resets the rest).
+            self.speed.clear();
+        } else if self.speed_last_s.is_some_and(|l| t < l) {
             self.counters.out_of_order += 1;
             return;
         }
         self.speed_last_s = Some(t);
         self.speed.push_back((t, speed));
+        while self
+            .speed
+            .front()
+            .is_some_and(|&(s, _)| s < t - SIDE_HORIZON_S)
+        {
+            self.speed.pop_front();
+        }
         if let Some(joint) = self.settings.map.speed_joint() {
             self.buf.clear();
             if self
@@ -388,17 +450,30 @@ impl TerrainNode {
         self.counters.battery += 1;
         let stamp_ns = msg.header.stamp.nanos();
         let (current, voltage) = (f64::from(msg.current).abs(), f64::from(msg.voltage));
-        if stamp_ns == 0 || !current.is_finite() || !voltage.is_finite() {
+        if stamp_ns == 0 {
             self.counters.malformed += 1;
             return;
         }
+        if !current.is_finite() || !voltage.is_finite() {
+            self.counters.battery_unmeasured += 1;
+            return;
+        }
         let t = stamp_ns as f64 * 1e-9;
-        if self.battery_last_s.is_some_and(|l| t < l) {
+        if self.battery_last_s.is_some_and(|l| t < l - CLOCK_RESET_S) {
+            self.battery.clear();
+        } else if self.battery_last_s.is_some_and(|l| t < l) {
             self.counters.out_of_order += 1;
             return;
         }
         self.battery_last_s = Some(t);
         self.battery.push_back((t, current, voltage));
+        while self
+            .battery
+            .front()
+            .is_some_and(|&(s, ..)| s < t - SIDE_HORIZON_S)
+        {
+            self.battery.pop_front();
+        }
     }
 
     /// Time has passed on the caller's clock without a message: once the joint states have
@@ -469,12 +544,25 @@ impl TerrainNode {
             cycle_start_s: start_s,
             period_s,
             distance_m: c.distance_m.unwrap_or(f64::NAN),
-            robot: leg_message("robot", &c.characteristics.robot),
+            robot: leg_message(
+                "robot",
+                &c.characteristics.robot,
+                &c.characteristics.section_counts.iter().collect::<Vec<_>>(),
+            ),
             legs: map
                 .legs
                 .iter()
                 .zip(&c.characteristics.legs)
-                .map(|(l, v)| leg_message(&l.name, v))
+                .enumerate()
+                .map(|(i, (l, v))| {
+                    let counts: Vec<_> = c
+                        .characteristics
+                        .section_counts
+                        .get(i)
+                        .into_iter()
+                        .collect();
+                    leg_message(&l.name, v, &counts)
+                })
                 .collect(),
         };
         let frequency_hz = median(self.periods_s.iter().copied()).map_or(f64::NAN, |p| 1.0 / p);
@@ -555,6 +643,8 @@ impl TerrainNode {
             ("cycles", c.cycles),
             ("mixed_cycles", c.mixed_cycles),
             ("silences", c.silences),
+            ("clock_resets", c.clock_resets),
+            ("battery_unmeasured", c.battery_unmeasured),
         ]
         .into_iter()
         .map(|(k, v)| KeyValue {
@@ -685,8 +775,32 @@ fn characteristic_message(e: Option<&Estimate>, samples: u64) -> msgs::Character
     }
 }
 
-fn leg_message(leg: &str, v: &PerCharacteristic<Option<Estimate>>) -> LegCharacteristics {
-    let m = |c: Characteristic| characteristic_message(v.get(c).as_ref(), 0);
+/// The load samples a characteristic is made of in one leg's `[role][section]` counts
+/// (paper §3.2: slippage the coxa in support, sinkage the femur in lower and support,
+/// resistance the coxa in lift and lower).
+fn samples_of(counts: &[[u32; 3]; 3], c: Characteristic) -> u64 {
+    use terrastride_core::phase::Section;
+    use terrastride_core::telemetry::JointRole;
+    let (role, sections): (JointRole, &[Section]) = match c {
+        Characteristic::Slippage => (JointRole::Coxa, &[Section::Support]),
+        Characteristic::Sinkage => (JointRole::Femur, &[Section::Lower, Section::Support]),
+        Characteristic::Resistance => (JointRole::Coxa, &[Section::Lift, Section::Lower]),
+    };
+    sections
+        .iter()
+        .map(|s| u64::from(counts[role.index()][s.index()]))
+        .sum()
+}
+
+fn leg_message(
+    leg: &str,
+    v: &PerCharacteristic<Option<Estimate>>,
+    counts: &[&[[u32; 3]; 3]],
+) -> LegCharacteristics {
+    let m = |c: Characteristic| {
+        let n = counts.iter().map(|k| samples_of(k, c)).sum();
+        characteristic_message(v.get(c).as_ref(), n)
+    };
     LegCharacteristics {
         leg: leg.to_string(),
         slippage: m(Characteristic::Slippage),
@@ -776,10 +890,12 @@ impl Adapter {
         }
         // Validate the filter's configuration now, not at the first update.
         settings.bounds.dual_ekf_config(Objective::Cot)?;
+        // A leg's cycle starts at its lift-off: `(offset − lift-off) mod 360°` of a period
+        // before the reference's (the binner's step offset).
         let lead_turns = map
-            .leg_offsets_deg()
+            .legs
             .iter()
-            .map(|o| (360.0 - o.rem_euclid(360.0)).rem_euclid(360.0) / 360.0)
+            .map(|l| (l.offset_deg - l.sections.lift_off_deg).rem_euclid(360.0) / 360.0)
             .fold(0.0, f64::max);
         let b = settings.bounds;
         let initial_mm = [
@@ -897,7 +1013,12 @@ impl Adapter {
     /// `now_s` itself, or just after the next reference start when `now_s` falls where some
     /// legs would latch it for the coming cycle and others not, `(s − lead·T − margin, s]`.
     fn safe_time(&self, now_s: f64, start_s: f64, period_s: f64) -> f64 {
-        if !(period_s.is_finite() && period_s > 0.0) {
+        // Where legs start over more of the period than is left, there is no moment that
+        // reaches them all before one cycle start (a wave gait at a short period): publish
+        // now, and the filter leaves out the cycles that mix.
+        if !(period_s.is_finite() && period_s > 0.0)
+            || (self.lead_turns * period_s + DELIVERY_MARGIN_S + SAFE_AFTER_START_S) >= period_s
+        {
             return now_s;
         }
         let k = ((now_s - start_s) / period_s).ceil();
@@ -955,6 +1076,11 @@ impl Adapter {
     /// The input stopped: walk the nominal gait, without dither, until it resumes.
     fn hold(&mut self) {
         self.pending = None;
+        if self.ekf.is_none() {
+            // Still measuring the initial gait: nothing was recommended to hold.
+            self.last.adapting = false;
+            return;
+        }
         self.last.leg_height_m = self.last.nominal_leg_height_m;
         self.last.stride_length_m = self.last.nominal_stride_length_m;
         self.last.adapting = false;

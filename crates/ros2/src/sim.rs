@@ -9,7 +9,7 @@
 //!   measured angle (rad), `effort` the load (N·m), no velocity.
 //! * **Odometry** (`odom` → `base_link`, REP 105) and **tf** from the ground truth, at most
 //!   every [`ODOM_PERIOD_S`]: the pose in `odom`, the twist in `base_link` (the world velocity
-//!   rotated by the body's yaw).
+//!   and angular velocities rotated into `base_link`).
 //! * **Battery**: each bus-current reading as a discharging `BatteryState` (current negative,
 //!   the servos' supply voltage).
 //! * **Stamps**: simulation time plus `epoch_s` (0 with `/clock`, so stamps are sim time; the
@@ -129,13 +129,15 @@ impl SimTopics {
             let [w, x, y, z] = g.world_from_body_quat;
             let orientation = Quaternion { x, y, z, w };
             let [px, py, pz] = g.body_position_in_world_m;
-            let [vx, vy, vz] = g.body_velocity_in_world_mps;
-            let (s, c) = g.body_yaw_rad.sin_cos();
+            let linear = body_from_world(g.world_from_body_quat, g.body_velocity_in_world_mps);
+            let angular = body_from_world(
+                g.world_from_body_quat,
+                g.body_angular_velocity_in_world_radps,
+            );
             let header = Header {
                 stamp: self.stamp(g.time_s),
                 frame_id: "odom".into(),
             };
-            let [wx, wy, wz] = g.body_angular_velocity_in_world_radps;
             out.odometry.push(Odometry {
                 header: header.clone(),
                 child_frame_id: "base_link".into(),
@@ -151,18 +153,10 @@ impl SimTopics {
                     ..PoseWithCovariance::default()
                 },
                 twist: TwistWithCovariance {
+                    // In the child frame, `base_link` (REP 105).
                     twist: Twist {
-                        // The world velocity in the body's heading frame.
-                        linear: Vector3 {
-                            x: c * vx + s * vy,
-                            y: -s * vx + c * vy,
-                            z: vz,
-                        },
-                        angular: Vector3 {
-                            x: wx,
-                            y: wy,
-                            z: wz,
-                        },
+                        linear: vector(linear),
+                        angular: vector(angular),
                     },
                     ..TwistWithCovariance::default()
                 },
@@ -185,5 +179,73 @@ impl SimTopics {
         out.clock = Clock {
             clock: self.stamp(now_s),
         };
+    }
+}
+
+fn vector([x, y, z]: [f64; 3]) -> Vector3 {
+    Vector3 { x, y, z }
+}
+
+/// `v`, given in the world frame, in the body frame of the unit quaternion `[w, x, y, z]`
+/// (world from body): `q⁻¹ v q`, as `v + 2w(u × v) + 2u × (u × v)` with `u = −(x, y, z)`.
+fn body_from_world([w, x, y, z]: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let u = [-x, -y, -z];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let t = cross(u, v);
+    let tt = cross(u, t);
+    [
+        v[0] + 2.0 * (w * t[0] + tt[0]),
+        v[1] + 2.0 * (w * t[1] + tt[1]),
+        v[2] + 2.0 * (w * t[2] + tt[2]),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::body_from_world;
+
+    #[test]
+    fn a_world_velocity_is_seen_in_the_body_frame() {
+        // The body turned 90° about z: the world's x is the body's −y.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let q = [h, 0.0, 0.0, h];
+        let v = body_from_world(q, [1.0, 0.0, 0.0]);
+        assert!(
+            (v[0]).abs() < 1e-12 && (v[1] + 1.0).abs() < 1e-12 && v[2].abs() < 1e-12,
+            "{v:?}"
+        );
+        // The same against the rotation matrix of a general unit quaternion (its transpose).
+        let (w, x, y, z) = (0.8_f64, 0.2, -0.3, 0.4);
+        let n = (w * w + x * x + y * y + z * z).sqrt();
+        let (w, x, y, z) = (w / n, x / n, y / n, z / n);
+        let r = [
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - w * z),
+                2.0 * (x * z + w * y),
+            ],
+            [
+                2.0 * (x * y + w * z),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - w * x),
+            ],
+            [
+                2.0 * (x * z - w * y),
+                2.0 * (y * z + w * x),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
+        ];
+        let v = [0.3, -1.2, 0.7];
+        let got = body_from_world([w, x, y, z], v);
+        for i in 0..3 {
+            let want: f64 = (0..3).map(|j| r[j][i] * v[j]).sum();
+            assert!((got[i] - want).abs() < 1e-12, "{i}: {got:?}");
+        }
     }
 }

@@ -292,3 +292,48 @@ fn silence_is_reported_once_and_holds_the_nominal_gait() {
     assert_eq!(n.recommended().unwrap().leg_height_m, held.leg_height_m);
     assert_eq!(n.counters().silences, 1);
 }
+
+#[test]
+fn a_restarted_clock_starts_the_node_afresh_instead_of_deafening_it() {
+    let (csv, msgs) = log(clean(6, SynthLoads::default()));
+    let mut n = node(None);
+    let first = run(&mut n, &msgs);
+    // The same robot again, its clock from the start (a second simulation, a reboot).
+    let mut again = Vec::new();
+    for (i, m) in msgs.iter().enumerate() {
+        n.joint_state(m, 100.0 + i as f64 * 1e-3, &mut again);
+    }
+    let c = n.counters();
+    assert_eq!(c.clock_resets, 1);
+    assert_eq!(c.out_of_order, 0);
+    // After the restart the node gives what a fresh one gives.
+    assert_eq!(again.len(), first.len());
+    assert_same(&again, &replayed(&csv));
+}
+
+#[test]
+fn a_silence_while_the_initial_gait_is_measured_does_not_stop_the_adaptation() {
+    let (_, msgs) = log(clean(7, SynthLoads::default()));
+    let mut n = node(Some(adapt(ObjectiveChoice::Torque)));
+    let mut out = Vec::new();
+    let mut gaits = Vec::new();
+    // Two seconds: fewer cycles than the three the initial gait is measured over.
+    let (head, tail) = msgs.split_at(msgs.len() / 8);
+    for (i, m) in head.iter().enumerate() {
+        n.joint_state(m, i as f64 * 1e-3, &mut out);
+    }
+    assert!(out.iter().all(|o| !o.gait.as_ref().unwrap().adapting));
+    let end = head.len() as f64 * 1e-3;
+    let s = n.idle(end + 2.0).expect("a silence");
+    assert!(!s.gait.unwrap().adapting);
+    for (i, m) in tail.iter().enumerate() {
+        let before = out.len();
+        n.joint_state(m, end + 3.0 + i as f64 * 1e-3, &mut out);
+        gaits.extend(out[before..].iter().filter_map(|o| o.gait.clone()));
+        gaits.extend(n.take_due_gaits());
+    }
+    assert!(
+        gaits.iter().any(|g| g.adapting),
+        "never adapted after the silence"
+    );
+}
