@@ -6,8 +6,9 @@ It publishes `sensor_msgs/msg/JointState` exactly as a ROS 2 node does (DDS topi
 `rt/joint_states`, type `sensor_msgs::msg::dds_::JointState_`, CDR), reading the samples from
 a wide CSV (a `time_ns` column, then `<joint>_load` and `<joint>_position` columns; an empty
 cell is no sample), one message per row; and it subscribes to
-`rt/terrastride/characteristics` (`terrastride_msgs::msg::dds_::TerrainCharacteristics_`),
-printing each message received as a JSON line on stdout.
+`rt/terrastride/characteristics` (`terrastride_msgs::msg::dds_::TerrainCharacteristics_`) and
+`rt/terrastride/gait` (`terrastride_msgs::msg::dds_::GaitParameters_`), printing each message
+received as a JSON line on stdout (a gait as `{"gait": {...}}`).
 
     target/dds-peer/bin/python tools/dds_peer.py --csv log.csv --expect 20
 
@@ -103,6 +104,25 @@ class NotAJointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
     count: uint32
 
 
+@dataclass
+class GaitParameters(IdlStruct, typename="terrastride_msgs::msg::dds_::GaitParameters_"):
+    header: Header
+    cycle: int64
+    objective: str
+    leg_height_m: float64
+    stride_length_m: float64
+    step_frequency_hz: float64
+    leg_height_min_m: float64
+    leg_height_max_m: float64
+    stride_length_min_m: float64
+    stride_length_max_m: float64
+    nominal_leg_height_m: float64
+    nominal_stride_length_m: float64
+    converged: bool
+    converged_at_cycle: int64
+    adapting: bool
+
+
 def messages(path):
     """One JointState per CSV row: the joints with a cell in it, NaN for a missing signal."""
     with open(path, newline="") as f:
@@ -193,6 +213,7 @@ def main():
     reader = DataReader(
         dp, Topic(dp, "rt/terrastride/characteristics", TerrainCharacteristics), qos=reliable
     )
+    gaits = DataReader(dp, Topic(dp, "rt/terrastride/gait", GaitParameters), qos=reliable)
     deadline = time.monotonic() + a.timeout
     # Both ends matched before the first sample, so that none is published into the void.
     while time.monotonic() < deadline:
@@ -230,6 +251,10 @@ def main():
         for m in reader.take(N=100):
             print(json.dumps(to_json(m)), flush=True)
             received += 1
+        for g in gaits.take(N=100):
+            d = {k: getattr(g, k) for k in g.__dataclass_fields__ if k != "header"}
+            d = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+            print(json.dumps({"gait": d}), flush=True)
 
     for msg in messages(a.csv):
         due = start + sent * period

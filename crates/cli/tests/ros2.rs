@@ -3,7 +3,7 @@
 //! `sensor_msgs/msg/JointState` as a ROS 2 node does and receives the node's
 //! `terrastride_msgs/msg/TerrainCharacteristics`; the figures must equal `terrastride replay`
 //! of the same samples from a CSV file, and undecodable messages under JointState's name are
-//! counted and skipped. Built with
+//! counted and skipped; it also decodes the node's `GaitParameters` with its own definition. Built with
 //! `cargo test --workspace --features terrastride/ros2 --test ros2`.
 #![cfg(feature = "ros2")]
 
@@ -135,6 +135,8 @@ fn cyclone_dds_joint_states_give_the_characteristics_replay_gives() {
             "--max-cycles",
             &expect.to_string(),
         ])
+        // A recommendation each cycle too, for the peer to decode.
+        .args(["--adapt", "torque", "--initial-cycles", "3"])
         .env("ROS_DOMAIN_ID", domain())
         .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
         .stdout(Stdio::piped())
@@ -190,10 +192,35 @@ fn cyclone_dds_joint_states_give_the_characteristics_replay_gives() {
     assert_eq!(counters["malformed"], 5, "{summary}");
     assert_eq!(counters["out_of_order"], 0, "{summary}");
 
-    let received: Vec<Value> = String::from_utf8_lossy(&peer.stdout)
+    let lines: Vec<Value> = String::from_utf8_lossy(&peer.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
+    let (gaits, received): (Vec<Value>, Vec<Value>) =
+        lines.into_iter().partition(|v| v.get("gait").is_some());
+    // Cyclone decoded the node's GaitParameters with its own definition: the same values
+    // the node printed, field for field.
+    let printed: Vec<Value> = node_out
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter_map(|v| v.get("gait").filter(|g| !g.is_null()).cloned())
+        .collect();
+    assert!(
+        !gaits.is_empty() && gaits.len() <= printed.len(),
+        "{} of {}",
+        gaits.len(),
+        printed.len()
+    );
+    for (got, sent) in gaits.iter().zip(&printed) {
+        let got = &got["gait"];
+        for (k, v) in got.as_object().unwrap() {
+            close(v, &sent[k], &format!("GaitParameters.{k}"));
+        }
+        assert_eq!(got["objective"], "torque");
+        let lh = got["leg_height_m"].as_f64().unwrap();
+        assert!(lh >= got["leg_height_min_m"].as_f64().unwrap());
+        assert!(lh <= got["leg_height_max_m"].as_f64().unwrap());
+    }
     assert_eq!(received.len(), expect, "{peer_err}");
     let legs = replayed["legs"].as_array().unwrap();
     for (got, want) in received.iter().zip(cycles) {
