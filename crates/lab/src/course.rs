@@ -57,6 +57,14 @@ pub struct CourseSpec {
     /// Cycles in each of a patch's two windows ([`PatchWindows`]).
     #[serde(default = "default_window_cycles")]
     pub window_cycles: usize,
+    /// End the walk once the last patch's adaptation converged (else walk on to
+    /// `max_duration_s`, as a check for false alarms does).
+    #[serde(default = "default_stop_when_settled")]
+    pub stop_when_settled: bool,
+}
+
+fn default_stop_when_settled() -> bool {
+    true
 }
 
 fn default_window_cycles() -> usize {
@@ -85,6 +93,7 @@ impl Default for CourseSpec {
             },
             baseline_cycles: 8,
             window_cycles: default_window_cycles(),
+            stop_when_settled: default_stop_when_settled(),
             threshold_sd: 4.0,
             threshold_log: 0.2,
             max_duration_s: 200.0,
@@ -329,7 +338,10 @@ impl Stages for CourseStages<'_> {
 
     fn end_of_tick(&mut self, _: f64) -> ControlFlow<()> {
         let last = self.terrain.patches.len() - 1;
-        if self.patch == last && self.patches[last].converged_s.is_some() {
+        if self.spec.stop_when_settled
+            && self.patch == last
+            && self.patches[last].converged_s.is_some()
+        {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())
