@@ -8,10 +8,11 @@
 //!   binning, the three characteristics of the paper's §3.2 with 95 % intervals): the very
 //!   path `terrastride replay` takes through a bag, so the node's figures equal a replay of
 //!   the same samples.
-//! * **Adaptation** (`--adapt torque|cot`, [`AdaptSettings`]). The robot walks its own gait
-//!   first; after [`AdaptSettings::initial_cycles`] cycles the Dual EKF (paper §3.3–3.4) starts
-//!   on L_H and S_L, one update per closed cycle, and every cycle's recommendation is
-//!   published as a [`GaitParameters`] for the robot's controller to walk.
+//! * **Adaptation** (`--adapt torque|cot`, [`AdaptSettings`]). The robot walks the initial
+//!   gait first (published from the first cycle's report; the initial cycles are those begun
+//!   after that); after [`AdaptSettings::initial_cycles`] of them the Dual EKF (paper
+//!   §3.3–3.4) starts on L_H and S_L, one update per closed cycle, and every cycle's
+//!   recommendation is published as a [`GaitParameters`] for the robot's controller to walk.
 //!   *Which gait a cycle walked* is not in a JointState, so the node keeps the times it sent
 //!   each recommendation (robot clock: the newest joint-state stamp then) and takes a cycle
 //!   to have walked the newest one sent before every leg began that cycle: a leg with
@@ -599,6 +600,11 @@ impl TerrainNode {
             // Before adapting, the gait in force is published each cycle as it is; after, a
             // new recommendation as soon as it is safe (now, or at `due_gait`).
             let g = if adapter.ekf.is_none() {
+                // The initial gait is in force from its first publication: a robot that
+                // walked something else until then has those cycles left out.
+                if adapter.sent[0].0 == f64::NEG_INFINITY {
+                    adapter.sent[0].0 = now_s;
+                }
                 Some(adapter.last.clone())
             } else {
                 adapter.due(now_s)
