@@ -381,7 +381,7 @@ pub struct AdaptArgs {
     #[command(flatten)]
     ros2: crate::ros2::SimRos2Args,
     /// Detect terrain changes and re-adapt on each patch (on by default for a terrain file
-    /// with [[patches]]): windows and %c_T per patch, detection delay and re-convergence time.
+    /// with `[[patches]]`): windows and %c_T per patch, detection delay and re-convergence time.
     /// Needs --objective cot.
     #[arg(long, overrides_with = "no_detect_changes")]
     detect_changes: bool,
