@@ -490,8 +490,11 @@ impl TerrainNode {
         self.counters.silences += 1;
         let stamp = Time::from_secs_f64(self.now_s.unwrap_or(0.0));
         let header = self.header(stamp);
+        // The robot's clock when the hold goes out, as well as the node can tell: the newest
+        // stamp and the silence since, on the node's clock.
+        let at_s = self.now_s.map_or(f64::NEG_INFINITY, |t| t + silent_for_s);
         let gait = self.adapter.as_mut().map(|a| {
-            a.hold();
+            a.hold(at_s);
             let mut g = a.last.clone();
             g.header = header.clone();
             g
@@ -1079,8 +1082,9 @@ impl Adapter {
         }
     }
 
-    /// The input stopped: walk the nominal gait, without dither, until it resumes.
-    fn hold(&mut self) {
+    /// The input stopped: walk the nominal gait, without dither, until it resumes; sent at
+    /// `at_s` on the robot's clock.
+    fn hold(&mut self, at_s: f64) {
         self.pending = None;
         if self.ekf.is_none() {
             // Still measuring the initial gait: nothing was recommended to hold.
@@ -1094,8 +1098,9 @@ impl Adapter {
             self.last.leg_height_m * 1e3,
             self.last.stride_length_m * 1e3,
         ];
-        let t = self.sent.last().map_or(f64::NEG_INFINITY, |s| s.0);
-        // The hold is a recommendation like any other for the walked-gait schedule.
+        // The hold is a recommendation like any other for the walked-gait schedule (never
+        // before the one it replaces).
+        let t = self.sent.last().map_or(at_s, |s| s.0.max(at_s));
         self.sent.push((t, mm));
     }
 }
