@@ -42,13 +42,27 @@ pub struct LengthMismatch {
     pub names: usize,
 }
 
-impl JointStateMsg {
+/// A JointState's arrays, borrowed: what [`MessageReadings::joint_state`] reads, from a
+/// decoded bag message or a live one alike, without copying its names.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointStateFields<'a> {
+    /// Joint names.
+    pub name: &'a [String],
+    /// Positions, rad (may be empty).
+    pub position: &'a [f64],
+    /// Velocities, rad/s (may be empty).
+    pub velocity: &'a [f64],
+    /// Efforts, N·m (may be empty).
+    pub effort: &'a [f64],
+}
+
+impl JointStateFields<'_> {
     /// `Ok` when `position`, `velocity` and `effort` are each empty or as long as `name`.
     pub fn check_lengths(&self) -> Result<(), LengthMismatch> {
         for (field, v) in [
-            ("position", &self.position),
-            ("velocity", &self.velocity),
-            ("effort", &self.effort),
+            ("position", self.position),
+            ("velocity", self.velocity),
+            ("effort", self.effort),
         ] {
             if !v.is_empty() && v.len() != self.name.len() {
                 return Err(LengthMismatch {
@@ -59,6 +73,23 @@ impl JointStateMsg {
             }
         }
         Ok(())
+    }
+}
+
+impl JointStateMsg {
+    /// Its arrays, borrowed.
+    pub fn fields(&self) -> JointStateFields<'_> {
+        JointStateFields {
+            name: &self.name,
+            position: &self.position,
+            velocity: &self.velocity,
+            effort: &self.effort,
+        }
+    }
+
+    /// `Ok` when `position`, `velocity` and `effort` are each empty or as long as `name`.
+    pub fn check_lengths(&self) -> Result<(), LengthMismatch> {
+        self.fields().check_lengths()
     }
 }
 
@@ -203,7 +234,7 @@ impl MessageReadings {
     pub fn joint_state(
         &mut self,
         stamp_ns: i64,
-        msg: &JointStateMsg,
+        msg: JointStateFields<'_>,
         out: &mut Vec<Reading>,
     ) -> Result<bool, TimeBackwards> {
         self.counters.rows += 1;
@@ -230,8 +261,8 @@ impl MessageReadings {
                 Signal::Load
             };
             for (signal, values) in [
-                (effort_signal, &msg.effort),
-                (Signal::Position, &msg.position),
+                (effort_signal, msg.effort),
+                (Signal::Position, msg.position),
             ] {
                 let Some(&raw) = values.get(i) else { continue };
                 let Some(s) = &self.map.joints[joint].signals[signal.index()] else {

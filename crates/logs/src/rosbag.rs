@@ -954,7 +954,7 @@ impl BagLog {
         out: &mut Vec<Reading>,
     ) -> Result<bool, BagError> {
         self.readings
-            .joint_state(stamp_ns, msg, out)
+            .joint_state(stamp_ns, msg.fields(), out)
             .map_err(|b| self.backwards(index, b))
     }
 }

@@ -50,10 +50,9 @@ use terrastride_core::cot::cost_of_transport;
 use terrastride_core::dual_ekf::{ConfigError, CycleObservation, DualEkf, Measurement, Objective};
 use terrastride_gait::cpg::{GaitBounds, GaitParams};
 use terrastride_logs::map::{RobotMap, Signal};
-use terrastride_logs::messages::MessageReadings;
+use terrastride_logs::messages::{JointStateFields, MessageReadings};
 use terrastride_logs::reader::Reading;
 use terrastride_logs::replay::{Replay, ReplayCycle, ReplayError};
-use terrastride_logs::rosbag::JointStateMsg;
 
 use crate::msgs::{
     self, BatteryState, DiagnosticArray, DiagnosticStatus, GaitParameters, Header, JointState,
@@ -230,12 +229,60 @@ pub struct TerrainNode {
     /// Recommendations due but not yet taken ([`TerrainNode::take_due_gaits`]).
     due: Vec<GaitParameters>,
     periods_s: VecDeque<f64>,
-    /// `(stamp s, planar speed m/s)`, newest last, pruned to the last few cycles.
-    speed: VecDeque<(f64, f64)>,
-    speed_last_s: Option<f64>,
-    /// `(stamp s, |current| A, voltage V)`.
-    battery: VecDeque<(f64, f64, f64)>,
-    battery_last_s: Option<f64>,
+    /// The odometry's planar speed, m/s.
+    speed: Series<f64>,
+    /// The battery's `(|current| A, voltage V)`.
+    battery: Series<(f64, f64)>,
+}
+
+/// A side topic's samples `(stamp s, value)`, newest last, the last [`SIDE_HORIZON_S`] of
+/// them.
+#[derive(Debug)]
+struct Series<V> {
+    samples: VecDeque<(f64, V)>,
+    last_s: Option<f64>,
+}
+
+impl<V> Series<V> {
+    fn new() -> Self {
+        Series {
+            samples: VecDeque::new(),
+            last_s: None,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.samples.clear();
+        self.last_s = None;
+    }
+
+    /// Add a sample at `t` s; `false` (and nothing kept) for one before the newest. One
+    /// [`CLOCK_RESET_S`] before it is the topic's clock restarting: the old samples go.
+    fn push(&mut self, t: f64, v: V) -> bool {
+        match self.last_s {
+            Some(l) if t < l - CLOCK_RESET_S => self.samples.clear(),
+            Some(l) if t < l => return false,
+            _ => {}
+        }
+        self.last_s = Some(t);
+        self.samples.push_back((t, v));
+        while self
+            .samples
+            .front()
+            .is_some_and(|&(s, _)| s < t - SIDE_HORIZON_S)
+        {
+            self.samples.pop_front();
+        }
+        true
+    }
+
+    /// The values stamped in `[from, to)`.
+    fn within(&self, from: f64, to: f64) -> impl Iterator<Item = &V> {
+        self.samples
+            .iter()
+            .filter(move |(t, _)| *t >= from && *t < to)
+            .map(|(_, v)| v)
+    }
 }
 
 impl TerrainNode {
@@ -271,10 +318,8 @@ impl TerrainNode {
             silent: false,
             due: Vec::new(),
             periods_s: VecDeque::new(),
-            speed: VecDeque::new(),
-            speed_last_s: None,
-            battery: VecDeque::new(),
-            battery_last_s: None,
+            speed: Series::new(),
+            battery: Series::new(),
             settings,
         })
     }
@@ -307,20 +352,18 @@ impl TerrainNode {
     pub fn joint_state(&mut self, msg: &JointState, receipt_s: f64, out: &mut Vec<NodeOutput>) {
         self.counters.joint_states += 1;
         let stamp_ns = msg.header.stamp.nanos();
-        let js = JointStateMsg {
-            stamp_ns,
-            frame_id: String::new(),
-            name: msg.name.clone(),
-            position: msg.position.clone(),
-            velocity: msg.velocity.clone(),
-            effort: msg.effort.clone(),
+        let js = JointStateFields {
+            name: &msg.name,
+            position: &msg.position,
+            velocity: &msg.velocity,
+            effort: &msg.effort,
         };
         if stamp_ns == 0 || js.check_lengths().is_err() {
             self.counters.malformed += 1;
             return;
         }
         self.buf.clear();
-        match self.readings.joint_state(stamp_ns, &js, &mut self.buf) {
+        match self.readings.joint_state(stamp_ns, js, &mut self.buf) {
             Ok(_) => {}
             Err(b) if b.previous_s - b.time_s > CLOCK_RESET_S => {
                 self.restart();
@@ -328,7 +371,7 @@ impl TerrainNode {
                 self.buf.clear();
                 if self
                     .readings
-                    .joint_state(stamp_ns, &js, &mut self.buf)
+                    .joint_state(stamp_ns, js, &mut self.buf)
                     .is_err()
                 {
                     return;
@@ -394,9 +437,7 @@ impl TerrainNode {
         self.now_s = None;
         self.periods_s.clear();
         self.speed.clear();
-        self.speed_last_s = None;
         self.battery.clear();
-        self.battery_last_s = None;
         self.due.clear();
     }
 
@@ -411,22 +452,9 @@ impl TerrainNode {
             self.counters.malformed += 1;
             return;
         }
-        let t = stamp_ns as f64 * 1e-9;
-        if self.speed_last_s.is_some_and(|l| t < l - CLOCK_RESET_S) {
-            // Its clock restarted (the joint states' restart resets the rest).
-            self.speed.clear();
-        } else if self.speed_last_s.is_some_and(|l| t < l) {
+        if !self.speed.push(stamp_ns as f64 * 1e-9, speed) {
             self.counters.out_of_order += 1;
             return;
-        }
-        self.speed_last_s = Some(t);
-        self.speed.push_back((t, speed));
-        while self
-            .speed
-            .front()
-            .is_some_and(|&(s, _)| s < t - SIDE_HORIZON_S)
-        {
-            self.speed.pop_front();
         }
         if let Some(joint) = self.settings.map.speed_joint() {
             self.buf.clear();
@@ -459,21 +487,11 @@ impl TerrainNode {
             self.counters.battery_unmeasured += 1;
             return;
         }
-        let t = stamp_ns as f64 * 1e-9;
-        if self.battery_last_s.is_some_and(|l| t < l - CLOCK_RESET_S) {
-            self.battery.clear();
-        } else if self.battery_last_s.is_some_and(|l| t < l) {
-            self.counters.out_of_order += 1;
-            return;
-        }
-        self.battery_last_s = Some(t);
-        self.battery.push_back((t, current, voltage));
-        while self
+        if !self
             .battery
-            .front()
-            .is_some_and(|&(s, ..)| s < t - SIDE_HORIZON_S)
+            .push(stamp_ns as f64 * 1e-9, (current, voltage))
         {
-            self.battery.pop_front();
+            self.counters.out_of_order += 1;
         }
     }
 
@@ -623,16 +641,6 @@ impl TerrainNode {
         } else {
             None
         };
-        // Keep a few cycles of side samples (the cost of transport reads the newest cycle).
-        let keep_from = start_s - 4.0 * period_s;
-        if keep_from.is_finite() {
-            while self.speed.front().is_some_and(|&(t, _)| t < keep_from) {
-                self.speed.pop_front();
-            }
-            while self.battery.front().is_some_and(|&(t, ..)| t < keep_from) {
-                self.battery.pop_front();
-            }
-        }
         let diagnostics = self.diagnostics(&characteristics, gait.as_ref());
         NodeOutput {
             characteristics,
@@ -836,30 +844,20 @@ fn median(v: impl Iterator<Item = f64>) -> Option<f64> {
 /// samples in it, speed the mean of the odometry's in it; `None` where either has no sample
 /// there or the robot did not move.
 fn cycle_cot(
-    battery: &VecDeque<(f64, f64, f64)>,
-    speed: &VecDeque<(f64, f64)>,
+    battery: &Series<(f64, f64)>,
+    speed: &Series<f64>,
     from: f64,
     to: f64,
     mass_kg: f64,
 ) -> Option<f64> {
-    let inside = |t: f64| t >= from && t < to;
-    let (mut n, mut i_sum, mut v_sum) = (0u32, 0.0, 0.0);
-    for &(t, i, v) in battery.iter().filter(|(t, ..)| inside(*t)) {
-        let _ = t;
-        n += 1;
-        i_sum += i;
-        v_sum += v;
-    }
-    let speeds: Vec<f64> = speed
-        .iter()
-        .filter(|(t, _)| inside(*t))
-        .map(|&(_, s)| s)
-        .collect();
-    if n == 0 || speeds.is_empty() {
-        return None;
-    }
-    let v_mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
-    cost_of_transport(v_sum / f64::from(n), i_sum / f64::from(n), mass_kg, v_mean).ok()
+    let mean = |it: &mut dyn Iterator<Item = f64>| {
+        let (n, sum) = it.fold((0u32, 0.0), |(n, s), x| (n + 1, s + x));
+        (n > 0).then(|| sum / f64::from(n))
+    };
+    let current = mean(&mut battery.within(from, to).map(|&(i, _)| i))?;
+    let voltage = mean(&mut battery.within(from, to).map(|&(_, v)| v))?;
+    let speed = mean(&mut speed.within(from, to).copied())?;
+    cost_of_transport(voltage, current, mass_kg, speed).ok()
 }
 
 /// The Dual EKF and the schedule of what was recommended when.
